@@ -1,0 +1,15 @@
+"""Statistics: invariant causal prediction, invariance tests, sufficient statistics."""
+
+from .icp import icp, icp_from_moments
+from .moments import EnvironmentMoments, Moments
+from .result import EnvironmentSummary, ICPResult, SetCoefficients
+
+__all__ = [
+    "icp",
+    "icp_from_moments",
+    "ICPResult",
+    "SetCoefficients",
+    "EnvironmentSummary",
+    "EnvironmentMoments",
+    "Moments",
+]

@@ -1,0 +1,121 @@
+"""Enumeration of candidate sets and a compact store of their p-values."""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Iterable, Iterator, Mapping
+from math import comb
+
+import numpy as np
+
+__all__ = ["count_subsets", "combination_chunks", "lexicographic_rank", "SetPValues"]
+
+
+def count_subsets(p: int, max_size: int) -> int:
+    """Number of subsets of ``p`` items with at most ``max_size`` members (empty included)."""
+    return sum(comb(p, s) for s in range(max_size + 1))
+
+
+def _index_dtype(p: int) -> type:
+    return np.int8 if p < 127 else (np.int16 if p < 32767 else np.int32)
+
+
+def combination_chunks(p: int, s: int, chunk: int) -> Iterator[np.ndarray]:
+    """Yield all ``s``-subsets of ``range(p)`` in lexicographic order, ``chunk`` at a time."""
+    dtype = _index_dtype(p)
+    if s == 0:
+        yield np.zeros((1, 0), dtype=dtype)
+        return
+    it = itertools.combinations(range(p), s)
+    while True:
+        flat = np.fromiter(
+            itertools.chain.from_iterable(itertools.islice(it, chunk)), dtype=dtype
+        )
+        if flat.size == 0:
+            return
+        yield flat.reshape(-1, s)
+
+
+def lexicographic_rank(combo: Iterable[int], p: int) -> int:
+    """Position of a sorted combination among all same-size subsets of ``range(p)``."""
+    c = list(combo)
+    s = len(c)
+    return comb(p, s) - 1 - sum(comb(p - 1 - ci, s - i) for i, ci in enumerate(c))
+
+
+class SetPValues(Mapping):
+    """Read-only mapping ``frozenset of column indices -> p-value`` for every tested set.
+
+    Sets are stored compactly as index arrays per set size (a byte per member for up to
+    126 columns), so the ~2^20 sets of an exhaustive search over 20 predictors take a few
+    tens of MB. Iteration follows the test order: by size, then lexicographically.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> store = SetPValues(3, [np.zeros((1, 0), np.int8), np.array([[0], [1], [2]], np.int8)],
+    ...                    [np.array([0.5]), np.array([0.1, 0.9, 0.2])])
+    >>> store[frozenset({1})]
+    0.9
+    >>> len(store)
+    4
+    """
+
+    def __init__(self, p: int, index_levels: list[np.ndarray], pvalue_levels: list[np.ndarray]):
+        self._p = p
+        self._levels: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        for idx, pv in zip(index_levels, pvalue_levels):
+            s = idx.shape[1]
+            if s in self._levels:
+                old_idx, old_pv = self._levels[s]
+                idx = np.concatenate([old_idx, idx])
+                pv = np.concatenate([old_pv, pv])
+            idx.setflags(write=False)
+            pv.setflags(write=False)
+            self._levels[s] = (idx, pv)
+
+    def __getitem__(self, key: object) -> float:
+        try:
+            members = sorted(int(j) for j in key)  # type: ignore[union-attr]
+        except TypeError:
+            raise KeyError(key) from None
+        level = self._levels.get(len(members))
+        if level is None or any(j < 0 or j >= self._p for j in members):
+            raise KeyError(key)
+        idx, pv = level
+        rank = lexicographic_rank(members, self._p)
+        if rank < len(idx) and idx[rank].tolist() == members:
+            return float(pv[rank])
+        hits = np.flatnonzero((idx == np.asarray(members, dtype=idx.dtype)).all(axis=1))
+        if hits.size:
+            return float(pv[hits[0]])
+        raise KeyError(key)
+
+    def __iter__(self) -> Iterator[frozenset]:
+        for s in sorted(self._levels):
+            for row in self._levels[s][0].tolist():
+                yield frozenset(row)
+
+    def __len__(self) -> int:
+        return sum(len(pv) for _, pv in self._levels.values())
+
+    def __repr__(self) -> str:
+        return f"SetPValues({len(self)} sets over {self._p} variables)"
+
+    def levels(self) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """Yield ``(indices (B, s), pvalues (B,))`` per set size, for vectorised use."""
+        for s in sorted(self._levels):
+            yield self._levels[s]
+
+    def max_excluding(self) -> np.ndarray:
+        """For each variable j, the largest p-value among sets not containing j."""
+        best = np.zeros(self._p)
+        for idx, pv in self.levels():
+            member = np.zeros((len(pv), self._p), dtype=bool)
+            if idx.shape[1]:
+                np.put_along_axis(member, idx.astype(np.intp), True, axis=1)
+            for start in range(0, len(pv), 1 << 16):
+                m = member[start:start + (1 << 16)]
+                v = pv[start:start + (1 << 16)]
+                best = np.maximum(best, np.where(m, -np.inf, v[:, None]).max(axis=0))
+        return np.maximum(best, 0.0)

@@ -1,0 +1,208 @@
+"""Input validation shared by the ICP entry points.
+
+Every check raises a ``ValueError`` or ``TypeError`` that names the argument, says what
+was wrong and how to fix it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable, Sequence
+from dataclasses import dataclass
+from numbers import Real
+
+import numpy as np
+import pandas as pd
+
+__all__ = ["ValidatedData", "check_alpha", "validate_icp_data"]
+
+
+@dataclass(frozen=True)
+class ValidatedData:
+    """Numeric arrays ready for the engine.
+
+    Attributes
+    ----------
+    X : ndarray of shape (n, p), float64
+    y : ndarray of shape (n,), float64
+    codes : ndarray of shape (n,), int64
+        Environment index per row, 0..K-1 in order of first appearance.
+    labels : tuple
+        The environment labels, in order of first appearance.
+    feature_names : tuple of str
+    """
+
+    X: np.ndarray
+    y: np.ndarray
+    codes: np.ndarray
+    labels: tuple
+    feature_names: tuple[str, ...]
+
+    @property
+    def sizes(self) -> np.ndarray:
+        return np.bincount(self.codes, minlength=len(self.labels))
+
+
+def check_alpha(alpha: object, name: str = "alpha") -> float:
+    """Return ``alpha`` as a float after checking that it lies in (0, 1)."""
+    if isinstance(alpha, bool) or not isinstance(alpha, Real):
+        raise TypeError(f"{name} must be a real number in (0, 1), got {type(alpha).__name__}")
+    value = float(alpha)
+    if not (0.0 < value < 1.0):
+        raise ValueError(f"{name} must lie strictly between 0 and 1, got {alpha!r}")
+    return value
+
+
+def _as_2d_float(X: object) -> tuple[np.ndarray, tuple[str, ...]]:
+    if isinstance(X, pd.DataFrame):
+        names = tuple(str(c) for c in X.columns)
+        bad = [
+            str(c)
+            for c in X.columns
+            if not (
+                pd.api.types.is_numeric_dtype(X[c].dtype) or pd.api.types.is_bool_dtype(X[c])
+            )
+        ]
+        if bad:
+            raise TypeError(
+                f"X has non-numeric column(s) {bad}; ICP needs numeric predictors: encode "
+                "categories as dummy columns (e.g. pandas.get_dummies) or drop them"
+            )
+        arr = X.to_numpy(dtype=np.float64, na_value=np.nan)
+    else:
+        if isinstance(X, (str, bytes)) or X is None:
+            raise TypeError(f"X must be a 2-D array or DataFrame, got {type(X).__name__}")
+        try:
+            raw = np.asarray(X)
+        except Exception as exc:  # pragma: no cover - exotic containers
+            raise TypeError(f"X could not be converted to an array: {exc}") from exc
+        if raw.dtype == object or raw.dtype.kind in "USV":
+            try:
+                arr = raw.astype(np.float64)
+            except (TypeError, ValueError) as exc:
+                raise TypeError(
+                    "X contains non-numeric values; ICP needs numeric predictors "
+                    "(encode categories as dummy columns)"
+                ) from exc
+        elif raw.dtype.kind in "biuf":
+            arr = raw.astype(np.float64, copy=False)
+        elif raw.dtype.kind == "c":
+            raise TypeError("X is complex-valued; ICP needs real-valued predictors")
+        else:
+            raise TypeError(f"X has unsupported dtype {raw.dtype}; pass real numbers")
+        if arr.ndim == 1:
+            raise ValueError(
+                "X must be 2-D (rows x predictors), got a 1-D array; use X.reshape(-1, 1) "
+                "for a single predictor"
+            )
+        if arr.ndim != 2:
+            raise ValueError(f"X must be 2-D (rows x predictors), got {arr.ndim} dimensions")
+        names = tuple(f"X{j + 1}" for j in range(arr.shape[1]))
+    if arr.shape[1] == 0:
+        raise ValueError("X has no columns; pass at least one predictor")
+    return np.ascontiguousarray(arr), names
+
+
+def _as_1d_float(y: object) -> np.ndarray:
+    if isinstance(y, (pd.Series, pd.DataFrame)):
+        if isinstance(y, pd.DataFrame):
+            if y.shape[1] != 1:
+                raise ValueError(f"y must be 1-D, got a DataFrame with {y.shape[1]} columns")
+            y = y.iloc[:, 0]
+        if not (pd.api.types.is_numeric_dtype(y.dtype) or pd.api.types.is_bool_dtype(y.dtype)):
+            raise TypeError(f"y must be numeric, got dtype {y.dtype}")
+        arr = y.to_numpy(dtype=np.float64, na_value=np.nan)
+    else:
+        raw = np.asarray(y)
+        if raw.dtype.kind not in "biuf":
+            try:
+                arr = raw.astype(np.float64)
+            except (TypeError, ValueError) as exc:
+                raise TypeError("y must be numeric") from exc
+        else:
+            arr = raw.astype(np.float64, copy=False)
+    if arr.ndim == 2 and arr.shape[1] == 1:
+        arr = arr[:, 0]
+    if arr.ndim != 1:
+        raise ValueError(f"y must be 1-D (one value per row), got shape {arr.shape}")
+    return arr
+
+
+def _check_finite(X: np.ndarray, y: np.ndarray, names: Sequence[str]) -> None:
+    bad_cols = ~np.isfinite(X)
+    if bad_cols.any():
+        counts = bad_cols.sum(axis=0)
+        parts = [f"{names[j]} ({int(c)} value(s))" for j, c in enumerate(counts) if c]
+        raise ValueError(
+            "X contains NaN or infinite values in column(s) " + ", ".join(parts) +
+            "; drop or impute those rows before calling ICP"
+        )
+    bad_y = ~np.isfinite(y)
+    if bad_y.any():
+        raise ValueError(
+            f"y contains {int(bad_y.sum())} NaN or infinite value(s); drop or impute those rows"
+        )
+
+
+def encode_environments(environments: object, n: int) -> tuple[np.ndarray, tuple]:
+    """Map environment labels to codes 0..K-1 in order of first appearance."""
+    if environments is None:
+        raise TypeError("environments is required: pass one label per row")
+    if isinstance(environments, (str, bytes)):
+        raise TypeError("environments must be a sequence of labels (one per row), not a string")
+    if isinstance(environments, (pd.Series, pd.Index, pd.Categorical)):
+        values = pd.Series(environments).to_numpy()
+    else:
+        values = np.asarray(environments, dtype=object) if not isinstance(
+            environments, np.ndarray) else environments
+    if values.ndim != 1:
+        raise ValueError(
+            f"environments must be 1-D (one label per row), got shape {np.shape(values)}"
+        )
+    if len(values) != n:
+        raise ValueError(
+            f"environments has {len(values)} labels but X has {n} rows; pass one label per row"
+        )
+    if pd.isna(pd.Series(values, dtype=object)).any():
+        raise ValueError("environments contains missing labels (NaN/None); give every row one")
+    for v in values[: min(len(values), 1)]:
+        if not isinstance(v, Hashable):
+            raise TypeError(f"environment labels must be hashable, got {type(v).__name__}")
+    codes, uniques = pd.factorize(pd.Series(values), sort=False)
+    labels = tuple(u.item() if isinstance(u, np.generic) else u for u in uniques)
+    return codes.astype(np.int64), labels
+
+
+def validate_icp_data(
+    X: object,
+    y: object,
+    environments: object,
+    *,
+    min_environments: int = 2,
+    min_rows_per_environment: int = 3,
+) -> ValidatedData:
+    """Validate and convert ``X``, ``y`` and ``environments`` for ICP."""
+    Xa, names = _as_2d_float(X)
+    ya = _as_1d_float(y)
+    if Xa.shape[0] != ya.shape[0]:
+        raise ValueError(
+            f"X has {Xa.shape[0]} rows but y has {ya.shape[0]} values; they must match"
+        )
+    _check_finite(Xa, ya, names)
+    codes, labels = encode_environments(environments, Xa.shape[0])
+    if len(labels) < min_environments:
+        raise ValueError(
+            f"environments has {len(labels)} distinct label(s); ICP needs at least "
+            f"{min_environments} environments to test invariance"
+        )
+    sizes = np.bincount(codes, minlength=len(labels))
+    small = [(labels[k], int(sizes[k])) for k in range(len(labels))
+             if sizes[k] < min_rows_per_environment]
+    if small:
+        raise ValueError(
+            f"every environment needs at least {min_rows_per_environment} rows; too small: "
+            + ", ".join(f"{lab!r} ({m} rows)" for lab, m in small)
+            + "; merge or drop these environments"
+        )
+    if np.ptp(ya) == 0:
+        raise ValueError("y is constant; ICP needs a response that varies")
+    return ValidatedData(Xa, ya, codes, labels, names)

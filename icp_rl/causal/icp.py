@@ -1,0 +1,329 @@
+"""Linear Invariant Causal Prediction (Peters, Buehlmann & Meinshausen, 2016)."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Sequence
+from numbers import Integral
+
+import numpy as np
+from scipy import stats
+from tqdm.auto import tqdm
+
+from ._engine import EXACT_FIT_TOLERANCE, LinearEngine
+from ._subsets import SetPValues, combination_chunks, count_subsets
+from ._validation import check_alpha, validate_icp_data
+from .invariance_tests import (
+    approximate_pvalues,
+    callable_pvalues,
+    exact_pvalues,
+    resolve_test,
+)
+from .moments import EnvironmentMoments
+from .result import EnvironmentSummary, ICPResult, SetCoefficients
+
+__all__ = ["icp", "icp_from_moments", "MAX_EXHAUSTIVE_SETS"]
+
+#: An exhaustive search above this many sets needs an explicit ``max_set_size``.
+MAX_EXHAUSTIVE_SETS = 2**25
+#: Searches with at least this many sets show a progress bar unless ``progress=False``.
+PROGRESS_THRESHOLD = 100_000
+
+
+def _check_max_set_size(max_set_size: object, p: int) -> int:
+    if max_set_size is None:
+        return p
+    if isinstance(max_set_size, bool) or not isinstance(max_set_size, Integral):
+        raise TypeError(
+            f"max_set_size must be an integer or None, got {type(max_set_size).__name__}"
+        )
+    m = int(max_set_size)
+    if m < 0:
+        raise ValueError(f"max_set_size must be >= 0, got {m}")
+    return min(m, p)
+
+
+def icp(
+    X: object,
+    y: object,
+    environments: object,
+    *,
+    alpha: float = 0.05,
+    test: str | Callable = "approximate",
+    max_set_size: int | None = None,
+    gof: float | None = None,
+    stop_if_empty: bool = False,
+    progress: bool | None = None,
+) -> ICPResult:
+    """Invariant causal prediction of ``y`` from the columns of ``X``.
+
+    Every subset S of the predictors (up to ``max_set_size`` members, the empty set
+    included) is tested for invariance of the linear model of y on X_S across the
+    environments; the estimated causal set is the intersection of the accepted sets.
+    Under the ICP assumptions it is contained in the true causal parents with probability
+    at least ``1 - alpha``.
+
+    Parameters
+    ----------
+    X : array-like or DataFrame of shape (n, p)
+        Numeric predictors. DataFrame column names become feature names, else ``X1..Xp``.
+    y : array-like of shape (n,)
+        Numeric response.
+    environments : array-like of shape (n,)
+        One hashable label per row (ints, strings, categorical); at least 2 environments
+        with at least 3 rows each, ordered by first appearance.
+    alpha : float, default 0.05
+        Level of the invariance tests and of the confidence intervals.
+    test : {"approximate", "normal", "exact"} or callable, default "approximate"
+        ``"approximate"`` (alias ``"normal"``): pooled OLS residuals of each environment
+        against the rest, Welch t-test of the means and F-test of the variances.
+        ``"exact"``: Chow's prediction test of each environment against the fit on the
+        others, on all rows (R subsamples at most 200 rows per environment).
+        A callable ``f(residuals_in, residuals_out) -> p`` is applied per environment.
+    max_set_size : int, optional
+        Largest set size to test (default: all sizes).
+    gof : float, optional
+        The model is rejected when the best set's p-value is <= ``gof``; default
+        ``max(0.01, alpha)``.
+    stop_if_empty : bool, default False
+        Stop as soon as the intersection of the accepted sets is empty (the estimate is
+        then known to be empty; p-values and intervals are partial).
+    progress : bool, optional
+        Show a progress bar (tqdm, on stderr); default: only for large searches.
+
+    Returns
+    -------
+    ICPResult
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import icp_rl
+    >>> rng = np.random.default_rng(1)
+    >>> env = np.repeat([0, 1, 2], 300)
+    >>> x1 = rng.normal(size=900) + env            # intervened on
+    >>> y = 2.0 * x1 + rng.normal(size=900)
+    >>> x2 = y + rng.normal(size=900) + 2 * (env == 2)
+    >>> result = icp_rl.icp(np.column_stack([x1, x2]), y, env)
+    >>> result.causal_names
+    ('X1',)
+    """
+    alpha = check_alpha(alpha)
+    test_spec = resolve_test(test)
+    gof_value = max(0.01, alpha) if gof is None else check_alpha(gof, "gof")
+    data = validate_icp_data(X, y, environments)
+    p = data.X.shape[1]
+    m = _check_max_set_size(max_set_size, p)
+    moments = EnvironmentMoments.from_arrays(data.X, data.y, data.codes, len(data.labels))
+    rows = (data.X, data.y, data.codes) if callable(test_spec) else None
+    return icp_from_moments(
+        moments, data.feature_names, data.labels, alpha=alpha, test=test_spec,
+        max_set_size=m, gof=gof_value, stop_if_empty=stop_if_empty, progress=progress,
+        rows=rows,
+    )
+
+
+def _chunk_size(s: int, K: int, p: int) -> int:
+    per_set = 8 * (K * max(s * s, p) + 4 * s * s + 8 * K * K + 16)
+    return int(max(256, min(1 << 16, (64 << 20) // per_set)))
+
+
+def icp_from_moments(
+    moments: EnvironmentMoments,
+    feature_names: Sequence[str],
+    labels: Sequence,
+    *,
+    alpha: float = 0.05,
+    test: str | Callable = "approximate",
+    max_set_size: int | None = None,
+    gof: float | None = None,
+    stop_if_empty: bool = False,
+    progress: bool | None = None,
+    rows: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> ICPResult:
+    """ICP from precomputed per-environment moments of ``[X, y]`` (e.g. streamed chunks).
+
+    ``rows`` (X, y, environment codes) is needed only for a callable ``test``.
+    See :func:`icp` for the other parameters.
+    """
+    alpha = check_alpha(alpha)
+    test_spec = resolve_test(test)
+    gof = max(0.01, alpha) if gof is None else check_alpha(gof, "gof")
+    feature_names = tuple(feature_names)
+    p = len(feature_names)
+    m = _check_max_set_size(max_set_size, p)
+    sizes = moments.sizes
+    K = len(sizes)
+    if K < 2:
+        raise ValueError(f"environments has {K} distinct label(s); ICP needs at least 2")
+    if callable(test_spec) and rows is None:
+        raise ValueError("a callable test needs the rows: pass rows=(X, y, codes)")
+    total = count_subsets(p, m)
+    if total > MAX_EXHAUSTIVE_SETS:
+        raise ValueError(
+            f"an exhaustive search over {p} predictors would test {total:,} sets (more than "
+            f"{MAX_EXHAUSTIVE_SETS:,}); pass max_set_size (e.g. max_set_size=4) to limit the "
+            "set size"
+        )
+    n = int(sizes.sum())
+    if n - m - 1 < 1:
+        raise ValueError(
+            f"{n} rows cannot fit sets of {m} predictors plus an intercept; pass "
+            f"max_set_size <= {max(n - 2, 0)}"
+        )
+    if test_spec == "exact":
+        smallest_rest = int(n - sizes.max())
+        if smallest_rest - m - 1 < 1:
+            raise ValueError(
+                f"the exact test fits each environment's complement ({smallest_rest} rows "
+                f"at least) with up to {m} predictors; pass max_set_size <= "
+                f"{max(smallest_rest - 2, 0)}"
+            )
+    engine = LinearEngine(moments)
+    test_name = test_spec if isinstance(test_spec, str) else (
+        "callable:" + getattr(test_spec, "__name__", type(test_spec).__name__))
+    show = (total >= PROGRESS_THRESHOLD) if progress is None else bool(progress)
+    idx_levels: list[np.ndarray] = []
+    pv_levels: list[np.ndarray] = []
+    accepted_chunks: list[np.ndarray] = []
+    intersection: np.ndarray | None = None
+    complete = True
+    bar = tqdm(total=total, disable=not show, unit="sets", desc="ICP", file=sys.stderr,
+               leave=False)
+    try:
+        for s in range(m + 1):
+            for idx in combination_chunks(p, s, _chunk_size(s, K, p)):
+                pv = _set_pvalues(engine, idx, test_spec, sizes, rows)
+                idx_levels.append(idx)
+                pv_levels.append(pv)
+                accepted = pv > alpha
+                if accepted.any():
+                    acc = idx[accepted]
+                    accepted_chunks.append(acc)
+                    member = np.zeros((len(acc), p), dtype=bool)
+                    if s:
+                        np.put_along_axis(member, acc.astype(np.intp), True, axis=1)
+                    both = member.all(axis=0)
+                    intersection = both if intersection is None else intersection & both
+                bar.update(len(pv))
+                if stop_if_empty and intersection is not None and not intersection.any():
+                    complete = bool(sum(len(v) for v in pv_levels) == total)
+                    break
+            else:
+                continue
+            break
+    finally:
+        bar.close()
+    store = SetPValues(p, idx_levels, pv_levels)
+    return _assemble(engine, store, accepted_chunks, intersection, alpha, gof, test_name, m,
+                     complete, feature_names, labels, sizes)
+
+
+def _set_pvalues(engine: LinearEngine, idx: np.ndarray, test_spec, sizes: np.ndarray,
+                 rows) -> np.ndarray:
+    fit = engine.pooled_fit(idx)
+    if test_spec == "approximate":
+        means, ss = engine.residual_moments(idx, fit.beta)
+        return approximate_pvalues(means, ss, sizes, fit.rss <= EXACT_FIT_TOLERANCE)
+    if test_spec == "exact":
+        K = len(sizes)
+        rest = [engine.rest_fit(idx, k) for k in range(K)]
+        rss_rest = np.stack([r.rss for r in rest], axis=1)
+        rank_rest = np.stack([r.rank for r in rest], axis=1).astype(np.float64)
+        totals = np.array([engine.rest_total(k) for k in range(K)])
+        return exact_pvalues(fit.rss, rss_rest, rank_rest, sizes, totals)
+    X, y, codes = rows
+    coef, _, intercept = engine.coefficients(idx, fit)
+    out = np.empty(len(idx))
+    for b in range(len(idx)):
+        cols = idx[b].astype(np.intp)
+        resid = y - intercept[b] - X[:, cols] @ coef[b]
+        out[b] = callable_pvalues(test_spec, resid, codes, len(sizes))
+    return out
+
+
+def _assemble(engine, store, accepted_chunks, intersection, alpha, gof, test_name, m,
+              complete, feature_names, labels, sizes) -> ICPResult:
+    p = len(feature_names)
+    best = max((float(pv.max()) for _, pv in store.levels() if len(pv)), default=0.0)
+    rejected = best <= gof
+    accepted_sets: list[frozenset] = []
+    est_rows, se_rows, icpt_rows, inc_rows = [], [], [], []
+    for acc in accepted_chunks:
+        fit = engine.pooled_fit(acc)
+        coef, se, intercept = engine.coefficients(acc, fit)
+        full_c = np.zeros((len(acc), p))
+        full_s = np.zeros((len(acc), p))
+        inc = np.zeros((len(acc), p), dtype=bool)
+        if acc.shape[1]:
+            ii = acc.astype(np.intp)
+            np.put_along_axis(full_c, ii, coef, axis=1)
+            np.put_along_axis(full_s, ii, se, axis=1)
+            np.put_along_axis(inc, ii, True, axis=1)
+        est_rows.append(full_c)
+        se_rows.append(full_s)
+        icpt_rows.append(intercept)
+        inc_rows.append(inc)
+        accepted_sets.extend(frozenset(r) for r in acc.tolist())
+    if accepted_sets:
+        estimate = np.concatenate(est_rows)
+        std_error = np.concatenate(se_rows)
+        intercepts = np.concatenate(icpt_rows)
+        included = np.concatenate(inc_rows)
+    else:
+        estimate = np.zeros((0, p))
+        std_error = np.zeros((0, p))
+        intercepts = np.zeros(0)
+        included = np.zeros((0, p), dtype=bool)
+    coefficients = SetCoefficients(tuple(accepted_sets), estimate, std_error, intercepts,
+                                   included)
+    notes: list[str] = []
+    causal = frozenset() if intersection is None else frozenset(
+        int(j) for j in np.flatnonzero(intersection))
+    if rejected:
+        notes.append(f"model rejected: best set p-value {best:.3g} <= gof {gof:g}")
+        causal = frozenset()
+        pvalues = np.ones(p)
+        conf_int = None
+        maximin = None
+    else:
+        pvalues = store.max_excluding()
+        conf_int, maximin = _intervals(estimate, std_error, included, alpha)
+    if not complete:
+        notes.append("stopped early (stop_if_empty): the estimate is empty; p-values, "
+                     "accepted sets and intervals cover only the sets tested")
+    return ICPResult(
+        causal_set=causal,
+        accepted_sets=tuple(accepted_sets),
+        set_pvalues=store,
+        pvalues=pvalues,
+        conf_int=conf_int,
+        maximin=maximin,
+        coefficients=coefficients,
+        model_rejected=bool(rejected),
+        best_pvalue=best,
+        feature_names=feature_names,
+        environments=EnvironmentSummary(tuple(labels), tuple(int(v) for v in sizes)),
+        alpha=alpha,
+        gof=gof,
+        test=test_name,
+        max_set_size=m,
+        complete=complete,
+        notes=tuple(notes),
+    )
+
+
+def _intervals(estimate, std_error, included, alpha):
+    """Hull over accepted sets of ``coef +- z se`` (``{0}`` for variables not in a set)."""
+    p = estimate.shape[1]
+    if len(estimate) == 0:
+        return np.zeros((p, 2)), np.zeros(p)
+    z = stats.norm.ppf(1.0 - alpha / 4.0)
+    with np.errstate(invalid="ignore"):
+        lo = np.where(included, estimate - z * std_error, 0.0)
+        hi = np.where(included, estimate + z * std_error, 0.0)
+    conf = np.column_stack([lo.min(axis=0), hi.max(axis=0)])
+    L, U = conf[:, 0], conf[:, 1]
+    same_side = np.sign(L) * np.sign(U) >= 0
+    maximin = np.where(same_side, np.sign(U) * np.minimum(np.abs(L), np.abs(U)), 0.0)
+    return conf, maximin

@@ -1,0 +1,167 @@
+"""Residual-invariance tests of linear ICP, vectorised over candidate sets.
+
+Each function takes statistics for a batch of ``B`` sets and returns ``B`` p-values for the
+null hypothesis that the conditional distribution of y given X_S is the same in every
+environment. The statistics come from :class:`icp_rl.causal._engine.LinearEngine`, so no
+function here touches the rows except :func:`callable_pvalues`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from scipy import special
+
+__all__ = [
+    "TEST_NAMES",
+    "approximate_pvalues",
+    "exact_pvalues",
+    "callable_pvalues",
+    "welch_pvalues",
+    "variance_ratio_pvalues",
+    "resolve_test",
+]
+
+#: Valid names for the ``test`` argument (plus any callable ``f(r_in, r_out) -> p``).
+TEST_NAMES = ("approximate", "normal", "exact")
+
+
+def resolve_test(test: object) -> str | Callable:
+    """Return the canonical test name (or the callable); raise on unknown names."""
+    if callable(test):
+        return test
+    if not isinstance(test, str):
+        raise TypeError(
+            f"test must be one of {list(TEST_NAMES)} or a callable f(residuals_in, "
+            f"residuals_out) -> p-value, got {type(test).__name__}"
+        )
+    key = test.lower()
+    if key in ("approximate", "normal"):
+        return "approximate"
+    if key == "exact":
+        return "exact"
+    raise ValueError(
+        f"unknown test {test!r}; valid tests are {list(TEST_NAMES)} or a callable "
+        "f(residuals_in, residuals_out) -> p-value"
+    )
+
+
+def welch_pvalues(m1, v1, n1, m2, v2, n2) -> np.ndarray:
+    """Two-sided Welch t-test p-values from group means, variances (ddof 1) and sizes."""
+    a = v1 / n1
+    b = v2 / n2
+    se2 = a + b
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.abs(m1 - m2) / np.sqrt(se2)
+        df = se2 * se2 / (a * a / (n1 - 1) + b * b / (n2 - 1))
+    p = 2.0 * special.stdtr(np.where(np.isfinite(df), df, 1.0), -np.where(np.isnan(t), 0, t))
+    # Both variances zero: equal means give 1, different means 0.
+    degenerate = ~(se2 > 0)
+    if np.any(degenerate):
+        p = np.where(degenerate, np.where(m1 == m2, 1.0, 0.0), p)
+    return np.minimum(p, 1.0)
+
+
+def variance_ratio_pvalues(v1, n1, v2, n2) -> np.ndarray:
+    """Two-sided F-test p-values of ``v1 / v2`` (R's ``var.test``), ddof 1 variances."""
+    df1 = np.broadcast_to(np.asarray(n1 - 1, dtype=np.float64), np.shape(v1))
+    df2 = np.broadcast_to(np.asarray(n2 - 1, dtype=np.float64), np.shape(v1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        F = v1 / v2
+    both_zero = (v1 == 0) & (v2 == 0)
+    F = np.where(both_zero, 1.0, F)
+    lower = F < 1.0
+    Fs = np.where(np.isfinite(F), F, 0.0)
+    tail = np.where(lower, special.fdtr(df1, df2, Fs), special.fdtrc(df1, df2, Fs))
+    tail = np.where(np.isinf(F), 0.0, tail)
+    p = 2.0 * np.minimum(tail, 1.0 - tail)
+    return np.where(both_zero, 1.0, np.clip(p, 0.0, 1.0))
+
+
+def approximate_pvalues(means: np.ndarray, ss: np.ndarray, sizes: np.ndarray,
+                        exact_fit: np.ndarray | None = None) -> np.ndarray:
+    """R's "normal" test: each environment's residuals against the rest.
+
+    ``p_k = 2 min(Welch p, F-test p)``, ``p = min(1, (K - 1) min_k p_k)``.
+
+    Parameters
+    ----------
+    means, ss : ndarray of shape (B, K)
+        Per-environment residual mean and centred sum of squares.
+    sizes : ndarray of shape (K,)
+    exact_fit : ndarray of shape (B,), bool, optional
+        Sets whose pooled fit is exact get p-value 1.
+    """
+    B, K = means.shape
+    nk = sizes.astype(np.float64)
+    n = nk.sum()
+    nr = n - nk
+    total = means @ nk
+    mr = (total[:, None] - means * nk) / nr
+    off = 1.0 - np.eye(K)
+    diff = means[:, None, :] - mr[:, :, None]
+    ss_rest = np.einsum("bkj,kj->bk", ss[:, None, :] + nk[None, None, :] * diff * diff, off)
+    vk = ss / (nk - 1.0)
+    vr = ss_rest / (nr - 1.0)
+    pt = welch_pvalues(means, vk, nk, mr, vr, nr)
+    pf = variance_ratio_pvalues(vk, nk, vr, nr)
+    pk = 2.0 * np.minimum(pt, pf)
+    p = np.minimum(1.0, (K - 1) * pk.min(axis=1))
+    if exact_fit is not None:
+        p = np.where(exact_fit, 1.0, p)
+    return p
+
+
+def exact_pvalues(rss_all: np.ndarray, rss_rest: np.ndarray, rank_rest: np.ndarray,
+                  sizes: np.ndarray, total_rest: np.ndarray) -> np.ndarray:
+    """Chow's prediction test of each environment against the fit on the other rows.
+
+    ``F_k = ((RSS_all - RSS_rest) / n_k) / (RSS_rest / (n_rest - q))`` with ``q`` the number
+    of fitted coefficients (intercept included), compared with ``F(n_k, n_rest - q)``;
+    ``p = min(1, K min_k p_k)``. ``RSS_all - RSS_rest`` equals the quadratic form
+    ``d' (I + X_k (X_rest' X_rest)^-1 X_k')^-1 d`` of the prediction errors ``d``.
+
+    Parameters
+    ----------
+    rss_all : ndarray of shape (B,)
+    rss_rest, rank_rest : ndarray of shape (B, K)
+    sizes : ndarray of shape (K,)
+    total_rest : ndarray of shape (K,)
+        Total sum of squares of y outside each environment (same units as the RSS).
+    """
+    B, K = rss_rest.shape
+    nk = sizes.astype(np.float64)
+    nr = nk.sum() - nk
+    dof = nr[None, :] - rank_rest - 1.0
+    increase = np.maximum(rss_all[:, None] - rss_rest, 0.0)
+    exact_rest = rss_rest <= 1e-10 * total_rest[None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        F = (increase / nk[None, :]) / (rss_rest / np.maximum(dof, 1.0))
+    F = np.where(exact_rest, 0.0, F)
+    pk = special.fdtrc(nk[None, :] * np.ones_like(F), np.maximum(dof, 1.0), F)
+    # Exact fit outside k: invariant iff the same fit is exact inside k too.
+    pk = np.where(exact_rest, np.where(increase <= 1e-10 * total_rest[None, :], 1.0, 0.0), pk)
+    return np.minimum(1.0, K * pk.min(axis=1))
+
+
+def callable_pvalues(test: Callable, residuals: np.ndarray, codes: np.ndarray,
+                     n_environments: int) -> float:
+    """A user test ``f(residuals_in, residuals_out) -> p`` per environment (R's way).
+
+    ``p = min(1, (K - 1) min_k f(r_k, r_rest))``.
+    """
+    pk = []
+    for k in range(n_environments):
+        inside = codes == k
+        value = test(residuals[inside], residuals[~inside])
+        try:
+            value = float(value)
+        except (TypeError, ValueError) as exc:
+            raise TypeError(
+                f"test callable must return a p-value (a float), got {type(value).__name__}"
+            ) from exc
+        if not (0.0 <= value <= 1.0):
+            raise ValueError(f"test callable returned {value!r}; a p-value must lie in [0, 1]")
+        pk.append(value)
+    return min(1.0, (n_environments - 1) * min(pk))

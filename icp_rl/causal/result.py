@@ -1,0 +1,210 @@
+"""Result objects of invariant causal prediction."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ._subsets import SetPValues
+
+__all__ = ["ICPResult", "SetCoefficients", "EnvironmentSummary"]
+
+
+def _frozen(a: np.ndarray | None) -> np.ndarray | None:
+    if a is not None:
+        a.setflags(write=False)
+    return a
+
+
+def _json_float(x: float) -> float | str:
+    x = float(x)
+    if math.isfinite(x):
+        return x
+    return "nan" if math.isnan(x) else ("inf" if x > 0 else "-inf")
+
+
+@dataclass(frozen=True)
+class EnvironmentSummary:
+    """Environment labels in order of first appearance and their row counts."""
+
+    labels: tuple
+    sizes: tuple[int, ...]
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+
+@dataclass(frozen=True)
+class SetCoefficients:
+    """Pooled least-squares coefficients of every accepted set.
+
+    Row ``i`` belongs to ``sets[i]``; ``estimate[i, j]`` and ``std_error[i, j]`` are 0 for
+    variables outside the set (``included[i, j]`` is False). An aliased variable (a linear
+    combination of the other members) has estimate 0 and standard error ``inf``.
+    """
+
+    sets: tuple[frozenset, ...]
+    estimate: np.ndarray
+    std_error: np.ndarray
+    intercept: np.ndarray
+    included: np.ndarray
+
+    def __post_init__(self) -> None:
+        for a in (self.estimate, self.std_error, self.intercept, self.included):
+            _frozen(a)
+
+    def for_variable(self, j: int) -> tuple[np.ndarray, np.ndarray]:
+        """Estimates and standard errors of variable ``j`` over the accepted sets holding it."""
+        rows = self.included[:, j]
+        return self.estimate[rows, j].copy(), self.std_error[rows, j].copy()
+
+
+@dataclass(frozen=True)
+class ICPResult:
+    """Outcome of :func:`icp_rl.icp`.
+
+    Attributes
+    ----------
+    causal_set : frozenset of int
+        Estimated causal predictors (0-based column indices): the intersection of all
+        accepted sets, empty when none is accepted.
+    accepted_sets : tuple of frozenset
+        Sets whose invariance test gave p-value > alpha, in test order.
+    set_pvalues : SetPValues
+        p-value of every tested set (mapping frozenset -> float), the empty set included.
+    pvalues : ndarray of shape (p,)
+        Per-variable p-values for "j is a causal predictor": the largest p-value of a
+        tested set without j. All 1 when the model is rejected.
+    conf_int : ndarray of shape (p, 2) or None
+        Confidence intervals ``[lower, upper]`` for the causal coefficients at level
+        1 - alpha (the hull of the per-set intervals over accepted sets); None when the
+        model is rejected.
+    maximin : ndarray of shape (p,) or None
+        ``sign(U) min(|L|, |U|)`` when the interval excludes 0 in its interior, else 0.
+    coefficients : SetCoefficients
+    model_rejected : bool
+        True when even the best set has p-value <= gof: no set fits invariantly.
+    best_pvalue : float
+        The largest p-value over all tested sets.
+    """
+
+    causal_set: frozenset
+    accepted_sets: tuple[frozenset, ...]
+    set_pvalues: SetPValues
+    pvalues: np.ndarray
+    conf_int: np.ndarray | None
+    maximin: np.ndarray | None
+    coefficients: SetCoefficients
+    model_rejected: bool
+    best_pvalue: float
+    feature_names: tuple[str, ...]
+    environments: EnvironmentSummary
+    alpha: float
+    gof: float
+    test: str
+    max_set_size: int
+    complete: bool = True
+    notes: tuple[str, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        _frozen(self.pvalues)
+        _frozen(self.conf_int)
+        _frozen(self.maximin)
+
+    @property
+    def causal_names(self) -> tuple[str, ...]:
+        """Names of the estimated causal predictors, in column order."""
+        return tuple(self.feature_names[j] for j in sorted(self.causal_set))
+
+    @property
+    def n_sets_tested(self) -> int:
+        return len(self.set_pvalues)
+
+    def names_of(self, subset: frozenset) -> tuple[str, ...]:
+        """Feature names of a set of column indices."""
+        return tuple(self.feature_names[j] for j in sorted(subset))
+
+    def summary(self) -> str:
+        """A readable table of the per-variable results."""
+        envs = ", ".join(f"{lab!r} (n={m})" for lab, m in
+                         zip(self.environments.labels, self.environments.sizes))
+        head = [
+            "Invariant Causal Prediction",
+            f"  test: {self.test}   alpha: {self.alpha:g}   environments: {envs}",
+            f"  sets tested: {self.n_sets_tested}   accepted: {len(self.accepted_sets)}"
+            f"   best p-value: {self.best_pvalue:.4g}",
+        ]
+        if self.model_rejected:
+            head.append(
+                f"  MODEL REJECTED: no set has p-value > gof = {self.gof:g}; the linear "
+                "invariance model does not fit (hidden variables, nonlinearity or an "
+                "intervention on the target?)"
+            )
+        est = ", ".join(self.causal_names) or "(empty)"
+        head.append(f"  estimated causal predictors: {est}")
+        if not self.complete:
+            head.append("  note: the search stopped early; p-values and intervals are partial")
+        width = max(8, *(len(n) for n in self.feature_names))
+        lines = [f"  {'variable':<{width}}  {'p-value':>10}  {'lower':>11}  {'upper':>11}"
+                 f"  {'maximin':>11}"]
+        for j, name in enumerate(self.feature_names):
+            if self.conf_int is None or self.maximin is None:
+                lo = hi = mm = "-"
+            else:
+                lo, hi, mm = (f"{v:.4g}" for v in (*self.conf_int[j], self.maximin[j]))
+            star = " *" if j in self.causal_set else ""
+            lines.append(f"  {name:<{width}}  {self.pvalues[j]:>10.4g}  {lo:>11}  {hi:>11}"
+                         f"  {mm:>11}{star}")
+        return "\n".join(head + lines)
+
+    def __str__(self) -> str:
+        return self.summary()
+
+    def to_dict(self, include_set_pvalues: bool | None = None) -> dict[str, Any]:
+        """A JSON-serialisable dictionary (non-finite numbers become "inf"/"-inf").
+
+        ``include_set_pvalues`` defaults to True when at most 65,536 sets were tested.
+        """
+        if include_set_pvalues is None:
+            include_set_pvalues = self.n_sets_tested <= 65536
+        names = self.feature_names
+        out: dict[str, Any] = {
+            "test": self.test,
+            "alpha": self.alpha,
+            "gof": self.gof,
+            "max_set_size": self.max_set_size,
+            "complete": self.complete,
+            "feature_names": list(names),
+            "environments": [{"label": lab if isinstance(lab, (int, float, str, bool))
+                              else str(lab), "n": int(m)}
+                             for lab, m in zip(self.environments.labels,
+                                               self.environments.sizes)],
+            "causal_set": sorted(int(j) for j in self.causal_set),
+            "causal_names": list(self.causal_names),
+            "accepted_sets": [sorted(int(j) for j in s) for s in self.accepted_sets],
+            "model_rejected": bool(self.model_rejected),
+            "best_pvalue": _json_float(self.best_pvalue),
+            "pvalues": {n: _json_float(v) for n, v in zip(names, self.pvalues)},
+            "conf_int": None if self.conf_int is None else {
+                n: [_json_float(lo), _json_float(hi)] for n, (lo, hi) in
+                zip(names, self.conf_int)},
+            "maximin": None if self.maximin is None else {
+                n: _json_float(v) for n, v in zip(names, self.maximin)},
+            "coefficients": [
+                {"set": sorted(int(j) for j in s),
+                 "intercept": _json_float(self.coefficients.intercept[i]),
+                 "estimate": {names[j]: _json_float(self.coefficients.estimate[i, j])
+                              for j in sorted(s)},
+                 "std_error": {names[j]: _json_float(self.coefficients.std_error[i, j])
+                               for j in sorted(s)}}
+                for i, s in enumerate(self.coefficients.sets)],
+            "n_sets_tested": self.n_sets_tested,
+            "notes": list(self.notes),
+        }
+        if include_set_pvalues:
+            out["set_pvalues"] = [{"set": sorted(s), "pvalue": _json_float(p)}
+                                  for s, p in self.set_pvalues.items()]
+        return out
