@@ -72,12 +72,16 @@ def backward_solve(L: np.ndarray, kept: np.ndarray, w: np.ndarray) -> np.ndarray
 
 
 def inverse_diagonal(L: np.ndarray, kept: np.ndarray) -> np.ndarray:
-    """Diagonal of ``(L L^T)^+`` restricted to the kept columns (0 where aliased)."""
+    """Diagonal of ``(L L^T)^+`` restricted to the kept columns (0 where aliased).
+
+    ``(L L^T)^-1 = L^-T L^-1``, so the diagonal is the column sums of squares of ``L^-1``,
+    built row by row by forward substitution.
+    """
     B, s, _ = L.shape
-    out = np.zeros((B, s))
-    eye = np.eye(s)
+    inv = np.zeros_like(L)
     for j in range(s):
-        e = np.broadcast_to(eye[j], (B, s))
-        x = backward_solve(L, kept, forward_solve(L, kept, np.ascontiguousarray(e)))
-        out[:, j] = x[:, j]
-    return out
+        row = -np.einsum("bk,bkm->bm", L[:, j, :j], inv[:, :j, :]) if j else np.zeros((B, s))
+        row[:, j] += 1.0
+        diag = np.where(kept[:, j], L[:, j, j], 1.0)
+        inv[:, j, :] = np.where(kept[:, j, None], row / diag[:, None], 0.0)
+    return np.einsum("bij,bij->bj", inv, inv)

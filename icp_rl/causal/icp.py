@@ -125,7 +125,7 @@ def icp(
 
 def _chunk_size(s: int, K: int, p: int) -> int:
     per_set = 8 * (K * max(s * s, p) + 4 * s * s + 8 * K * K + 16)
-    return int(max(256, min(1 << 16, (64 << 20) // per_set)))
+    return int(max(256, min(1 << 15, (32 << 20) // per_set)))
 
 
 def icp_from_moments(

@@ -64,26 +64,61 @@ def welch_pvalues(m1, v1, n1, m2, v2, n2) -> np.ndarray:
 
 
 def variance_ratio_pvalues(v1, n1, v2, n2) -> np.ndarray:
-    """Two-sided F-test p-values of ``v1 / v2`` (R's ``var.test``), ddof 1 variances."""
-    df1 = np.broadcast_to(np.asarray(n1 - 1, dtype=np.float64), np.shape(v1))
-    df2 = np.broadcast_to(np.asarray(n2 - 1, dtype=np.float64), np.shape(v1))
+    """Two-sided F-test p-values of ``v1 / v2`` (R's ``var.test``), ddof 1 variances.
+
+    Only the smaller tail is evaluated (the lower tail below 1, the upper tail above), so
+    each p-value costs one incomplete-beta evaluation and keeps full relative precision.
+    """
+    shape = np.shape(v1)
+    df1 = np.broadcast_to(np.asarray(n1 - 1, dtype=np.float64), shape)
+    df2 = np.broadcast_to(np.asarray(n2 - 1, dtype=np.float64), shape)
     with np.errstate(divide="ignore", invalid="ignore"):
         F = v1 / v2
     both_zero = (v1 == 0) & (v2 == 0)
     F = np.where(both_zero, 1.0, F)
+    tail = np.zeros(shape)
     lower = F < 1.0
-    Fs = np.where(np.isfinite(F), F, 0.0)
-    tail = np.where(lower, special.fdtr(df1, df2, Fs), special.fdtrc(df1, df2, Fs))
-    tail = np.where(np.isinf(F), 0.0, tail)
+    upper = (F >= 1.0) & np.isfinite(F)
+    if lower.any():
+        tail[lower] = special.fdtr(df1[lower], df2[lower], F[lower])
+    if upper.any():
+        tail[upper] = special.fdtrc(df1[upper], df2[upper], F[upper])
     p = 2.0 * np.minimum(tail, 1.0 - tail)
     return np.where(both_zero, 1.0, np.clip(p, 0.0, 1.0))
 
 
+#: Screening applies to statistics whose degrees of freedom are at least this large.
+SCREEN_MIN_DF = 50.0
+
+
+def _approx_z_t(t: np.ndarray, df: np.ndarray) -> np.ndarray:
+    """Wallace's (1959) normal approximation of a t statistic, accurate for df >= 10."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        return (8 * df + 1) / (8 * df + 3) * np.sqrt(df * np.log1p(t * t / df))
+
+
+def _approx_z_f(F: np.ndarray, d1: np.ndarray, d2: np.ndarray) -> np.ndarray:
+    """Paulson's (1942) normal approximation of an F statistic (absolute value)."""
+    a, b = 2.0 / (9.0 * d1), 2.0 / (9.0 * d2)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        c = np.cbrt(F)
+        return np.abs(((1 - b) * c - (1 - a)) / np.sqrt(a + b * c * c))
+
+
 def approximate_pvalues(means: np.ndarray, ss: np.ndarray, sizes: np.ndarray,
-                        exact_fit: np.ndarray | None = None) -> np.ndarray:
+                        exact_fit: np.ndarray | None = None, *,
+                        screen: bool = True) -> np.ndarray:
     """R's "normal" test: each environment's residuals against the rest.
 
     ``p_k = 2 min(Welch p, F-test p)``, ``p = min(1, (K - 1) min_k p_k)``.
+
+    Only the smallest of the 2K p-values enters ``p``. With ``screen=True``, cheap normal
+    approximations (Wallace for t, Paulson for F) rank the 2K statistics and the exact
+    tail probabilities are evaluated only for those within a wide margin of the most
+    extreme one (a 5% + 0.25 band on the normal scale, far wider than the error of the
+    approximations for df >= 50; statistics with fewer degrees of freedom are always
+    evaluated exactly). The returned values are exact tail probabilities either way; the
+    tests check that screening never changes them.
 
     Parameters
     ----------
@@ -92,6 +127,7 @@ def approximate_pvalues(means: np.ndarray, ss: np.ndarray, sizes: np.ndarray,
     sizes : ndarray of shape (K,)
     exact_fit : ndarray of shape (B,), bool, optional
         Sets whose pooled fit is exact get p-value 1.
+    screen : bool, default True
     """
     B, K = means.shape
     nk = sizes.astype(np.float64)
@@ -104,8 +140,32 @@ def approximate_pvalues(means: np.ndarray, ss: np.ndarray, sizes: np.ndarray,
     ss_rest = np.einsum("bkj,kj->bk", ss[:, None, :] + nk[None, None, :] * diff * diff, off)
     vk = ss / (nk - 1.0)
     vr = ss_rest / (nr - 1.0)
-    pt = welch_pvalues(means, vk, nk, mr, vr, nr)
-    pf = variance_ratio_pvalues(vk, nk, vr, nr)
+    shape = (B, K)
+    nk_b = np.broadcast_to(nk, shape)
+    nr_b = np.broadcast_to(nr, shape)
+    if screen:
+        a, b = vk / nk, vr / nr
+        se2 = a + b
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.abs(means - mr) / np.sqrt(se2)
+            df = se2 * se2 / (a * a / (nk - 1) + b * b / (nr - 1))
+            F = vk / vr
+        zt = _approx_z_t(t, df)
+        zf = _approx_z_f(F, nk_b - 1.0, nr_b - 1.0)
+        always_t = ~(np.isfinite(zt) & (df >= SCREEN_MIN_DF))
+        always_f = ~(np.isfinite(zf) & (np.minimum(nk_b, nr_b) - 1.0 >= SCREEN_MIN_DF))
+        zmax = np.maximum(np.where(always_t, -np.inf, zt).max(axis=1),
+                          np.where(always_f, -np.inf, zf).max(axis=1))
+        threshold = (zmax - (0.05 * np.abs(zmax) + 0.25))[:, None]
+        cand_t = always_t | (zt >= threshold)
+        cand_f = always_f | (zf >= threshold)
+    else:
+        cand_t = cand_f = np.ones(shape, dtype=bool)
+    pt = np.full(shape, np.inf)
+    pf = np.full(shape, np.inf)
+    pt[cand_t] = welch_pvalues(means[cand_t], vk[cand_t], nk_b[cand_t], mr[cand_t],
+                               vr[cand_t], nr_b[cand_t])
+    pf[cand_f] = variance_ratio_pvalues(vk[cand_f], nk_b[cand_f], vr[cand_f], nr_b[cand_f])
     pk = 2.0 * np.minimum(pt, pf)
     p = np.minimum(1.0, (K - 1) * pk.min(axis=1))
     if exact_fit is not None:
