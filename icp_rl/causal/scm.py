@@ -1,0 +1,682 @@
+"""Structural causal model (SCM) simulator with known causal truth.
+
+Mechanisms are ``X_j := c_j + sum_i w_ij * f_j(X_i) + sd_j * eps_j`` on a DAG of
+named variables with a designated ``target``: ``f_j`` is the identity (linear
+SCM) or a smooth nonlinearity chosen per node, and ``eps_j`` has mean 0 and
+variance 1 (Gaussian, Laplace, uniform or Student t, rescaled). Environments
+are sets of :class:`Intervention`; the model knows which predictor sets ``S``
+make ``P(target | X_S)`` invariant across environments.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import numbers
+from collections.abc import Callable, Hashable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import networkx as nx
+import numpy as np
+import pandas as pd
+
+__all__ = ["INTERVENTION_KINDS", "NOISE_KINDS", "NONLINEARITIES", "SCM", "Intervention",
+           "LinearSCM", "intervened_variables", "random_environments", "random_interventions",
+           "random_scm"]
+
+RNGLike = int | np.random.Generator | None
+NOISE_KINDS = ("gaussian", "laplace", "uniform", "t")
+INTERVENTION_KINDS = ("do", "shift", "noise")
+NONLINEARITIES: dict[str, Callable[[np.ndarray], np.ndarray]] = {
+    "identity": lambda x: x,
+    "tanh": np.tanh,
+    "sin": np.sin,
+    "rational": lambda x: x * x / (1.0 + x * x),  # x^2 / (1 + x^2)
+}
+_ENV = "__environment__"
+
+
+def _as_rng(rng: RNGLike) -> np.random.Generator:
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if rng is None or (isinstance(rng, numbers.Integral) and not isinstance(rng, bool)):
+        return np.random.default_rng(None if rng is None else int(rng))
+    raise TypeError(f"rng must be an int seed, a numpy.random.Generator or None, "
+                    f"got {type(rng).__name__}")
+
+
+def _is_int(x: Any) -> bool:
+    return isinstance(x, numbers.Integral) and not isinstance(x, bool)
+
+
+def _pos_int(value: Any, name: str, minimum: int = 1) -> int:
+    if not _is_int(value):
+        raise TypeError(f"{name} must be an int, got {type(value).__name__}")
+    if value < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value}")
+    return int(value)
+
+
+def _range(pair: Any, name: str, positive: bool = True) -> tuple[float, float]:
+    try:
+        low, high = (float(v) for v in pair)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a pair (low, high) of numbers, got {pair!r}") from None
+    if not (np.isfinite(low) and np.isfinite(high)) or low > high or (positive and low <= 0):
+        raise ValueError(f"{name} must be finite with {'0 < ' if positive else ''}low <= high, "
+                         f"got {pair!r}")
+    return low, high
+
+
+def _draw_noise(kind: str, rng: np.random.Generator, n: int, sd: float, df: float) -> np.ndarray:
+    """``n`` mean-zero draws with standard deviation ``sd`` from the family ``kind``."""
+    if kind == "gaussian":
+        return rng.normal(0.0, sd, n)
+    if kind == "laplace":
+        return rng.laplace(0.0, sd / np.sqrt(2.0), n)
+    if kind == "uniform":
+        return rng.uniform(-sd * np.sqrt(3.0), sd * np.sqrt(3.0), n)
+    return rng.standard_t(df, n) * (sd * np.sqrt((df - 2.0) / df))
+
+
+@dataclass(frozen=True)
+class Intervention:
+    """An intervention on one or more variables, active in one environment.
+
+    Parameters
+    ----------
+    kind : {"do", "shift", "noise"}
+        ``"do"`` (hard): the variable := ``value``, or := independent draws from
+        ``distribution``; ``"shift"``: add ``shift`` to the mechanism; ``"noise"``
+        (soft): multiply the noise standard deviation by ``scale`` (> 0).
+    variables : str or sequence of str
+        Intervened variables (all get the same parameter).
+    value, shift, scale : float, optional
+    distribution : tuple or callable, optional
+        ``(noise_kind, mean, sd)`` with ``noise_kind`` in :data:`NOISE_KINDS`, a
+        callable ``f(rng, size)``, or an object with ``rvs(size=, random_state=)``.
+
+    Examples
+    --------
+    >>> Intervention("do", "X1", distribution=("uniform", 0.0, 1.0)).variables
+    ('X1',)
+    """
+
+    kind: str
+    variables: tuple[str, ...]
+    value: float | None = None
+    shift: float | None = None
+    scale: float | None = None
+    distribution: Any = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in INTERVENTION_KINDS:
+            raise ValueError(f"kind must be one of {INTERVENTION_KINDS}, got {self.kind!r}")
+        var = (self.variables,) if isinstance(self.variables, str) else self.variables
+        var = tuple(var) if isinstance(var, Iterable) else ()
+        if not var or not all(isinstance(v, str) for v in var) or len(set(var)) < len(var):
+            raise ValueError("variables must be a str or a non-empty sequence of distinct str, "
+                             f"got {self.variables!r}")
+        object.__setattr__(self, "variables", var)
+        needed = {"do": "value", "shift": "shift", "noise": "scale"}[self.kind]
+        allowed = {needed, "distribution"} if self.kind == "do" else {needed}
+        for attr in ("value", "shift", "scale", "distribution"):
+            if attr not in allowed and getattr(self, attr) is not None:
+                raise ValueError(f"{attr} is not used by a {self.kind!r} intervention")
+        if self.kind == "do" and (self.value is None) == (self.distribution is None):
+            raise ValueError("a 'do' intervention needs exactly one of value or distribution")
+        d = self.distribution
+        if isinstance(d, tuple):
+            if len(d) != 3 or d[0] not in NOISE_KINDS or not float(d[2]) > 0:
+                raise ValueError("distribution tuple must be (noise_kind, mean, sd) with "
+                                 f"noise_kind in {NOISE_KINDS} and sd > 0, got {d!r}")
+        elif d is not None and not (callable(d) or hasattr(d, "rvs")):
+            raise TypeError("distribution must be a (kind, mean, sd) tuple, a callable "
+                            "f(rng, size) or an object with .rvs")
+        param = getattr(self, needed)
+        if param is not None:
+            if isinstance(param, bool) or not isinstance(param, numbers.Real):
+                raise TypeError(f"{needed} must be a number, got {type(param).__name__}")
+            if not np.isfinite(param) or (needed == "scale" and param <= 0):
+                raise ValueError(f"{needed} must be finite{' and > 0' * (needed == 'scale')}, "
+                                 f"got {param}")
+            object.__setattr__(self, needed, float(param))
+
+
+EnvironmentLike = Intervention | Iterable[Intervention] | None
+InterventionsLike = Mapping[Hashable, EnvironmentLike] | Iterable[Intervention | str]
+
+
+def _as_list(environment: EnvironmentLike) -> list[Intervention]:
+    if environment is None:
+        return []
+    items = [environment] if isinstance(environment, Intervention) else list(environment)
+    for item in items:
+        if not isinstance(item, Intervention):
+            raise TypeError(f"an environment must hold Intervention objects, "
+                            f"got {type(item).__name__}")
+    return items
+
+
+def intervened_variables(interventions: InterventionsLike) -> set[str]:
+    """Variables intervened on in any environment.
+
+    ``interventions`` is ``{label: [Intervention, ...]}`` or an iterable of
+    :class:`Intervention` objects and/or variable names.
+
+    >>> sorted(intervened_variables({0: [], 1: [Intervention("shift", "X1", shift=1.0)]}))
+    ['X1']
+    """
+    if isinstance(interventions, Mapping):
+        return {v for env in interventions.values() for iv in _as_list(env) for v in iv.variables}
+    if isinstance(interventions, (str, Intervention)):
+        interventions = [interventions]
+    out: set[str] = set()
+    for item in interventions:
+        if not isinstance(item, (str, Intervention)):
+            raise TypeError("interventions must hold Intervention objects or variable names, "
+                            f"got {type(item).__name__}")
+        out.update([item] if isinstance(item, str) else item.variables)
+    return out
+
+
+def _per_node(spec: Any, nodes: Sequence[str], name: str, default: Any) -> dict[str, Any]:
+    if not isinstance(spec, Mapping):
+        return dict.fromkeys(nodes, default if spec is None else spec)
+    unknown = set(spec) - set(nodes)
+    if unknown:
+        raise ValueError(f"{name} has unknown variables {sorted(map(str, unknown))}")
+    return {v: spec.get(v, default) for v in nodes}
+
+
+class SCM:
+    """Additive-noise structural causal model on a DAG with a designated target.
+
+    Parameters
+    ----------
+    graph : networkx.DiGraph
+        Acyclic graph over ``str`` names; edge attribute ``"weight"`` (default 1).
+    target : str
+        The response variable.
+    weights : mapping of (parent, child) -> float, optional
+        Overrides edge weights.
+    noise_scale, intercept : float or mapping of variable -> float
+        Noise standard deviation (> 0, default 1) and intercept (default 0).
+    noise, nonlinearity : str or mapping of variable -> str, optional
+        Noise family in :data:`NOISE_KINDS` (default ``"gaussian"``) and the
+        function in :data:`NONLINEARITIES` a node applies to each of its parents
+        (default ``"identity"``: a linear SCM).
+    t_df : float
+        Degrees of freedom (> 2) of Student t noise.
+
+    Examples
+    --------
+    >>> scm = SCM.from_weights({("X0", "Y"): 1.5, ("Y", "X1"): -0.8}, target="Y")
+    >>> scm.parents(), scm.children(), scm.predictors
+    ({'X0'}, {'X1'}, ('X0', 'X1'))
+    >>> scm.sample(4, rng=0).shape
+    (4, 3)
+    """
+
+    def __init__(self, graph: nx.DiGraph, target: str, *,
+                 weights: Mapping[tuple[str, str], float] | None = None,
+                 noise_scale: float | Mapping[str, float] = 1.0,
+                 intercept: float | Mapping[str, float] = 0.0,
+                 noise: str | Mapping[str, str] = "gaussian",
+                 nonlinearity: str | Mapping[str, str] | None = None,
+                 t_df: float = 5.0) -> None:
+        if not isinstance(graph, nx.DiGraph) or graph.is_multigraph():
+            raise TypeError(f"graph must be a networkx.DiGraph, got {type(graph).__name__}")
+        if not all(isinstance(v, str) for v in graph.nodes):
+            raise TypeError("graph node names must all be str")
+        if not nx.is_directed_acyclic_graph(graph):
+            raise ValueError(f"graph must be acyclic; found cycle {nx.find_cycle(graph)}")
+        if target not in graph or _ENV in graph:
+            raise ValueError(f"target {target!r} is not a node of graph" if target not in graph
+                             else f"{_ENV!r} is a reserved variable name")
+        if not float(t_df) > 2:
+            raise ValueError(f"t_df must be > 2 so that t noise has a variance, got {t_df}")
+        self._graph = nx.freeze(nx.DiGraph(graph))
+        self.target, self.t_df = target, float(t_df)
+        self.variables: tuple[str, ...] = tuple(graph.nodes)
+        self.predictors: tuple[str, ...] = tuple(v for v in self.variables if v != target)
+        self._order = list(nx.topological_sort(self._graph))
+        w = {(u, v): float(d.get("weight", 1.0)) for u, v, d in graph.edges(data=True)}
+        for edge, value in (weights or {}).items():
+            if edge not in w:
+                raise ValueError(f"weights key {edge!r} is not an edge of graph")
+            w[edge] = float(value)
+        if not np.all(np.isfinite(list(w.values()))):
+            raise ValueError("weights must be finite")
+        self.weights: dict[tuple[str, str], float] = w
+        nodes = self.variables
+        self.noise_scale = {k: float(v) for k, v in
+                            _per_node(noise_scale, nodes, "noise_scale", 1.0).items()}
+        if not all(np.isfinite(s) and s > 0 for s in self.noise_scale.values()):
+            raise ValueError("noise_scale must be finite and > 0 for every variable")
+        self.intercept = {k: float(v) for k, v in
+                          _per_node(intercept, nodes, "intercept", 0.0).items()}
+        if not np.all(np.isfinite(list(self.intercept.values()))):
+            raise ValueError("intercept must be finite for every variable")
+        self.noise = _per_node(noise, nodes, "noise", "gaussian")
+        self.nonlinearity = _per_node(nonlinearity, nodes, "nonlinearity", "identity")
+        for name, spec, allowed in (("noise", self.noise, NOISE_KINDS),
+                                    ("nonlinearity", self.nonlinearity, tuple(NONLINEARITIES))):
+            bad = {v: k for v, k in spec.items() if k not in allowed}
+            if bad:
+                raise ValueError(f"{name} must be one of {allowed}, got {bad}")
+
+    @classmethod
+    def from_weights(cls, weights: Mapping[tuple[str, str], float], target: str, *,
+                     variables: Sequence[str] = (), **kwargs: Any) -> SCM:
+        """Build from ``{(parent, child): weight}``; ``variables`` fixes the node order."""
+        graph = nx.DiGraph()
+        graph.add_nodes_from(variables)
+        graph.add_weighted_edges_from((u, v, float(wt)) for (u, v), wt in weights.items())
+        graph.add_node(target)
+        return cls(graph, target, **kwargs)
+
+    @property
+    def graph(self) -> nx.DiGraph:
+        """The (frozen) causal graph."""
+        return self._graph
+
+    @property
+    def is_linear(self) -> bool:
+        """Whether every mechanism is linear."""
+        return all(f == "identity" for f in self.nonlinearity.values())
+
+    def __repr__(self) -> str:
+        return (f"{type(self).__name__}(n_variables={len(self.variables)}, target={self.target!r},"
+                f" n_edges={self._graph.number_of_edges()}, linear={self.is_linear})")
+
+    # ------------------------------------------------------------------ sampling
+    def _compile(self, environment: EnvironmentLike) -> dict[str, dict[str, Any]]:
+        spec: dict[str, dict[str, Any]] = {}
+        for iv in _as_list(environment):
+            for var in iv.variables:
+                if var not in self._graph:
+                    raise ValueError(f"intervention on unknown variable {var!r}")
+                s = spec.setdefault(var, {"do": None, "shift": 0.0, "scale": 1.0})
+                if iv.kind == "do" or s["do"] is not None:
+                    if s["do"] is not None or s["shift"] != 0.0 or s["scale"] != 1.0:
+                        raise ValueError(f"a 'do' on {var!r} cannot be combined with another "
+                                         "intervention on it in the same environment")
+                    s["do"] = iv.value if iv.distribution is None else iv.distribution
+                elif iv.kind == "shift":
+                    s["shift"] += iv.shift
+                else:
+                    s["scale"] *= iv.scale
+        return spec
+
+    def _draw_do(self, do: Any, rng: np.random.Generator, n: int) -> np.ndarray:
+        if isinstance(do, float):
+            return np.full(n, do)
+        if isinstance(do, tuple):
+            return float(do[1]) + _draw_noise(do[0], rng, n, float(do[2]), self.t_df)
+        out = do.rvs(size=n, random_state=rng) if hasattr(do, "rvs") else do(rng, n)
+        out = np.asarray(out, dtype=float).reshape(-1)
+        if out.shape != (n,):
+            raise ValueError(f"do distribution returned shape {out.shape}, expected ({n},)")
+        return out
+
+    def sample(self, n: int, environment: EnvironmentLike = None, *,
+               rng: RNGLike = None) -> pd.DataFrame:
+        """Draw ``n`` i.i.d. rows, variable by variable in topological order.
+
+        Parameters
+        ----------
+        n : int
+            Number of rows (>= 1).
+        environment : Intervention or sequence of Intervention, optional
+            Interventions active in this environment; ``None`` is observational.
+        rng : int or numpy.random.Generator, optional
+
+        Returns
+        -------
+        pandas.DataFrame
+            One column per variable, in :attr:`variables` order.
+
+        Examples
+        --------
+        >>> scm = SCM.from_weights({("X0", "Y"): 1.0}, target="Y")
+        >>> scm.sample(3, [Intervention("do", "X0", value=2.0)], rng=1)["X0"].tolist()
+        [2.0, 2.0, 2.0]
+        """
+        n, gen, spec = _pos_int(n, "n"), _as_rng(rng), self._compile(environment)
+        data: dict[str, np.ndarray] = {}
+        for node in self._order:
+            s = spec.get(node, {"do": None, "shift": 0.0, "scale": 1.0})
+            if s["do"] is not None:
+                data[node] = self._draw_do(s["do"], gen, n)
+                continue
+            f = NONLINEARITIES[self.nonlinearity[node]]
+            x = np.full(n, self.intercept[node] + s["shift"])
+            for parent in self._graph.predecessors(node):
+                x = x + self.weights[(parent, node)] * f(data[parent])
+            sd = self.noise_scale[node] * s["scale"]
+            data[node] = x + _draw_noise(self.noise[node], gen, n, sd, self.t_df)
+        return pd.DataFrame({v: data[v] for v in self.variables})
+
+    def sample_environments(self, sizes: Mapping[Hashable, int],
+                            interventions: Mapping[Hashable, EnvironmentLike] | None = None, *,
+                            rng: RNGLike = None) -> tuple[pd.DataFrame, np.ndarray, np.ndarray]:
+        """Sample several environments and stack them.
+
+        Parameters
+        ----------
+        sizes : mapping of label -> int
+            Rows per environment.
+        interventions : mapping of label -> sequence of Intervention, optional
+            Environments missing here or with an empty list are observational.
+        rng : int or numpy.random.Generator, optional
+
+        Returns
+        -------
+        X, y, env : pandas.DataFrame, numpy.ndarray, numpy.ndarray
+            Predictors (columns :attr:`predictors`), target, environment labels.
+
+        Examples
+        --------
+        >>> scm = SCM.from_weights({("X0", "Y"): 1.0, ("Y", "X1"): 1.0}, target="Y")
+        >>> X, y, env = scm.sample_environments(
+        ...     {"obs": 5, "int": 5}, {"int": [Intervention("shift", "X1", shift=3.0)]}, rng=0)
+        >>> X.shape, y.shape, env.tolist().count("int")
+        ((10, 2), (10,), 5)
+        """
+        if not isinstance(sizes, Mapping) or not sizes:
+            raise TypeError("sizes must be a non-empty mapping {environment label: n}")
+        interventions = {} if interventions is None else interventions
+        if not isinstance(interventions, Mapping):
+            raise TypeError("interventions must be a mapping {environment label: [Intervention]}")
+        unknown = [k for k in interventions if k not in sizes]
+        if unknown:
+            raise ValueError(f"interventions has labels not in sizes: {unknown!r}")
+        gen = _as_rng(rng)
+        frames = [self.sample(_pos_int(n, f"sizes[{label!r}]"), interventions.get(label), rng=gen)
+                  for label, n in sizes.items()]
+        df = pd.concat(frames, ignore_index=True)
+        labels = np.array(list(sizes)) if len({type(k) for k in sizes}) == 1 else None
+        if labels is None or labels.ndim != 1:  # mixed or tuple labels: keep the objects
+            labels = np.empty(len(sizes), dtype=object)
+            for i, k in enumerate(sizes):
+                labels[i] = k
+        env = np.repeat(labels, [len(f) for f in frames])
+        return df.loc[:, list(self.predictors)], df[self.target].to_numpy(), env
+
+    # --------------------------------------------------------------------- truth
+    def parents(self) -> set[str]:
+        """Direct causes of the target."""
+        return set(self._graph.predecessors(self.target))
+
+    def children(self) -> set[str]:
+        """Direct effects of the target."""
+        return set(self._graph.successors(self.target))
+
+    def ancestors(self) -> set[str]:
+        """All causes of the target."""
+        return set(nx.ancestors(self._graph, self.target))
+
+    def descendants(self) -> set[str]:
+        """All effects of the target."""
+        return set(nx.descendants(self._graph, self.target))
+
+    def markov_blanket(self) -> set[str]:
+        """Parents, children and the children's other parents of the target."""
+        spouses = {p for c in self.children() for p in self._graph.predecessors(c)}
+        return (self.parents() | self.children() | spouses) - {self.target}
+
+    def feature_indices(self, names: Iterable[str]) -> list[int]:
+        """Sorted column indices in ``X`` (i.e. in :attr:`predictors`) of ``names``.
+
+        >>> scm = SCM.from_weights({("A", "Y"): 1.0, ("Y", "B"): 1.0}, target="Y")
+        >>> scm.feature_indices(scm.children())
+        [1]
+        """
+        names = list(names)
+        missing = [v for v in names if v not in self.predictors]
+        if missing:
+            raise ValueError(f"names must be predictors (not the target), unknown: {missing!r}")
+        return sorted(self.predictors.index(v) for v in names)
+
+    def feature_names(self, indices: Iterable[int]) -> set[str]:
+        """Names of the ``X`` columns at ``indices``."""
+        indices = list(indices)
+        if not all(_is_int(i) and 0 <= i < len(self.predictors) for i in indices):
+            raise ValueError(f"indices must be ints in [0, {len(self.predictors)}), got {indices}")
+        return {self.predictors[int(i)] for i in indices}
+
+    def _augmented(self, interventions: InterventionsLike) -> nx.DiGraph:
+        targets = intervened_variables(interventions)
+        if targets - set(self.variables):
+            raise ValueError(f"interventions name unknown variables "
+                             f"{sorted(targets - set(self.variables))}")
+        aug = nx.DiGraph(self._graph)
+        aug.add_node(_ENV)
+        aug.add_edges_from((_ENV, v) for v in targets)
+        return aug
+
+    def _dsep(self, aug: nx.DiGraph, S: set[str]) -> bool:
+        if hasattr(nx, "is_d_separator"):  # networkx >= 3.3
+            return bool(nx.is_d_separator(aug, {_ENV}, {self.target}, S))
+        return bool(nx.d_separated(aug, {_ENV}, {self.target}, S))  # pragma: no cover
+
+    def is_invariant(self, S: Iterable[str | int], interventions: InterventionsLike) -> bool:
+        """Whether ``P(target | X_S)`` is the same in all environments.
+
+        Criterion: add an environment node ``E`` with an edge ``E -> v`` for every
+        variable ``v`` intervened on in any environment; ``S`` is invariant iff
+        ``E`` and the target are d-separated given ``S`` in this augmented graph.
+        By the Markov property of the augmented model, d-separation implies
+        invariance for any SCM (linear or not, any intervention kind); the
+        converse holds for generic (faithful) parameters. An intervention on the
+        target makes every set non-invariant. The parents of the target are
+        invariant whenever the target is not intervened on.
+
+        Parameters
+        ----------
+        S : iterable of str or int
+            Predictor names, or column indices into ``X``.
+        interventions : mapping of label -> interventions, or iterable
+            As for :meth:`sample_environments`, or Interventions / variable names.
+
+        Examples
+        --------
+        >>> scm = SCM.from_weights({("X0", "Y"): 1.0, ("Y", "X1"): 1.0}, target="Y")
+        >>> ivs = {1: [Intervention("shift", "X1", shift=2.0)]}
+        >>> scm.is_invariant({"X0"}, ivs), scm.is_invariant({"X0", "X1"}, ivs)
+        (True, False)
+        """
+        S = list(S)
+        names = self.feature_names([s for s in S if _is_int(s)])
+        for s in (s for s in S if not _is_int(s)):
+            if s not in self.predictors:
+                raise ValueError(f"S must hold predictor names or X column indices, got {s!r}")
+            names.add(s)
+        return self._dsep(self._augmented(interventions), names)
+
+    def invariant_sets(self, interventions: InterventionsLike, *,
+                       max_size: int | None = None) -> list[frozenset[str]]:
+        """All invariant subsets of :attr:`predictors` (see :meth:`is_invariant`).
+
+        Subsets of size <= ``max_size`` (default: all), ordered by size then name.
+
+        >>> scm = SCM.from_weights({("X0", "Y"): 1.0, ("Y", "X1"): 1.0}, target="Y")
+        >>> [sorted(s) for s in scm.invariant_sets([Intervention("shift", "X0", shift=1.0)])]
+        [['X0'], ['X0', 'X1']]
+        """
+        p = len(self.predictors)
+        k = p if max_size is None else min(_pos_int(max_size, "max_size", 0), p)
+        if sum(math.comb(p, r) for r in range(k + 1)) > 2**20:
+            raise ValueError(f"too many subsets of {p} predictors; pass a smaller max_size")
+        aug = self._augmented(interventions)
+        return [frozenset(c) for r in range(k + 1)
+                for c in itertools.combinations(sorted(self.predictors), r)
+                if self._dsep(aug, set(c))]
+
+    def oracle_icp(self, interventions: InterventionsLike) -> frozenset[str]:
+        """ICP's output under a perfect invariance oracle: the intersection of all
+        invariant sets (empty if none). Always a subset of :meth:`parents`."""
+        sets = self.invariant_sets(interventions)
+        return frozenset.intersection(*sets) if sets else frozenset()
+
+
+LinearSCM = SCM
+"""Alias of :class:`SCM` (linear unless a ``nonlinearity`` is given)."""
+
+
+def random_scm(n_variables: int, expected_degree: float, *,
+               n_parents_of_target: int | None = None, n_children_of_target: int | None = None,
+               nonlinear: bool = False, noise: str = "gaussian",
+               weight_range: tuple[float, float] = (0.5, 2.0),
+               noise_scale_range: tuple[float, float] = (0.5, 1.5),
+               intercept_range: tuple[float, float] = (-1.0, 1.0),
+               rng: RNGLike = None) -> SCM:
+    """Random SCM on an Erdős–Rényi DAG with target ``"Y"`` and predictors ``"X0", ...``.
+
+    Parameters
+    ----------
+    n_variables : int
+        Number of variables including the target (>= 2).
+    expected_degree : float
+        Expected neighbours per node (edge probability ``degree / (n - 1)``).
+    n_parents_of_target, n_children_of_target : int, optional
+        Exact counts; by default random, at least 1 each if ``n_variables >= 3``.
+    nonlinear : bool
+        Draw a nonlinearity per node from ``"tanh"``, ``"sin"``, ``"rational"``.
+    noise : str
+        A kind in :data:`NOISE_KINDS`, or ``"mixed"`` (random kind per node).
+    weight_range, noise_scale_range, intercept_range : (low, high)
+        Uniform ranges of ``|weight|`` (random sign), noise sd and intercepts.
+    rng : int or numpy.random.Generator, optional
+
+    Examples
+    --------
+    >>> scm = random_scm(6, 2.0, n_parents_of_target=2, n_children_of_target=1, rng=0)
+    >>> len(scm.parents()), len(scm.children()), scm.target
+    (2, 1, 'Y')
+    """
+    gen, n = _as_rng(rng), _pos_int(n_variables, "n_variables", 2)
+    if not np.isfinite(expected_degree) or expected_degree < 0:
+        raise ValueError(f"expected_degree must be finite and >= 0, got {expected_degree}")
+    w_lo, w_hi = _range(weight_range, "weight_range")
+    s_lo, s_hi = _range(noise_scale_range, "noise_scale_range")
+    c_lo, c_hi = _range(intercept_range, "intercept_range", positive=False)
+    if noise not in (*NOISE_KINDS, "mixed"):
+        raise ValueError(f"noise must be one of {(*NOISE_KINDS, 'mixed')}, got {noise!r}")
+    need_p = 1 if n_parents_of_target is None else _pos_int(n_parents_of_target,
+                                                            "n_parents_of_target", 0)
+    need_c = int(n >= 3) if n_children_of_target is None else _pos_int(
+        n_children_of_target, "n_children_of_target", 0)
+    if need_p + need_c > n - 1:
+        raise ValueError(f"n_parents_of_target + n_children_of_target = {need_p + need_c} "
+                         f"exceeds the {n - 1} predictors")
+    predictors = [f"X{i}" for i in range(n - 1)]
+    order = [str(v) for v in gen.permutation(predictors)]
+    pos = int(gen.integers(need_p, n - need_c))  # position of the target in the causal order
+    order.insert(pos, "Y")
+    prob = min(1.0, expected_degree / (n - 1))
+    graph = nx.DiGraph()
+    graph.add_nodes_from([*predictors, "Y"])
+    graph.add_edges_from((order[i], order[j]) for i, j in itertools.combinations(range(n), 2)
+                         if "Y" not in (order[i], order[j]) and gen.random() < prob)
+    for is_parent, k, need, pool in ((True, n_parents_of_target, need_p, order[:pos]),
+                                     (False, n_children_of_target, need_c, order[pos + 1:])):
+        if k is None:
+            chosen = [v for v in pool if gen.random() < prob]
+            if not chosen and need:
+                chosen = [pool[int(gen.integers(len(pool)))]]
+        else:
+            chosen = [str(v) for v in gen.choice(pool, size=k, replace=False)] if k else []
+        graph.add_edges_from((v, "Y") if is_parent else ("Y", v) for v in chosen)
+    for u, v in graph.edges:
+        graph.edges[u, v]["weight"] = float(gen.uniform(w_lo, w_hi) * gen.choice([-1.0, 1.0]))
+    nodes = list(graph.nodes)
+    kinds = {v: str(gen.choice(NOISE_KINDS)) if noise == "mixed" else noise for v in nodes}
+    nonlin = {v: str(gen.choice(["tanh", "sin", "rational"])) for v in nodes} if nonlinear else None
+    return SCM(graph, "Y", noise=kinds, nonlinearity=nonlin,
+               noise_scale={v: float(gen.uniform(s_lo, s_hi)) for v in nodes},
+               intercept={v: float(gen.uniform(c_lo, c_hi)) for v in nodes})
+
+
+def random_interventions(scm: SCM, variables: Iterable[str] | None = None, *,
+                         n_variables: int | None = None,
+                         kinds: Sequence[str] = INTERVENTION_KINDS, allow_target: bool = False,
+                         shift_range: tuple[float, float] = (1.0, 3.0),
+                         scale_range: tuple[float, float] = (1.5, 3.0),
+                         do_mean_range: tuple[float, float] = (-2.0, 2.0),
+                         do_sd_range: tuple[float, float] = (0.5, 2.0),
+                         rng: RNGLike = None) -> list[Intervention]:
+    """Random interventions for one environment, one per intervened variable.
+
+    Parameters
+    ----------
+    scm : SCM
+    variables : iterable of str, optional
+        Variables to intervene on; default ``n_variables`` random predictors
+        (uniform on ``1..max(1, n // 2)``), the target only if ``allow_target``.
+    kinds : sequence of {"do", "shift", "noise"}
+        Each kind is drawn from these: ``"do"`` draws from a Gaussian with mean in
+        ``do_mean_range`` and sd in ``do_sd_range``; ``"shift"`` has ``|shift|``
+        in ``shift_range`` (random sign); ``"noise"`` has scale in ``scale_range``.
+    rng : int or numpy.random.Generator, optional
+
+    Examples
+    --------
+    >>> ivs = random_interventions(random_scm(5, 1.5, rng=0), n_variables=2, rng=1)
+    >>> len(ivs), any("Y" in iv.variables for iv in ivs)
+    (2, False)
+    """
+    if not isinstance(scm, SCM):
+        raise TypeError(f"scm must be an SCM, got {type(scm).__name__}")
+    gen, kinds = _as_rng(rng), [kinds] if isinstance(kinds, str) else list(kinds)
+    if not kinds or any(k not in INTERVENTION_KINDS for k in kinds):
+        raise ValueError(f"kinds must be a non-empty subset of {INTERVENTION_KINDS}, got {kinds}")
+    shift_r, scale_r = _range(shift_range, "shift_range"), _range(scale_range, "scale_range")
+    mean_r = _range(do_mean_range, "do_mean_range", positive=False)
+    sd_r = _range(do_sd_range, "do_sd_range")
+    if variables is not None:
+        chosen = [variables] if isinstance(variables, str) else list(variables)
+        if any(v not in scm.variables for v in chosen):
+            raise ValueError(f"variables has unknown names "
+                             f"{[v for v in chosen if v not in scm.variables]!r}")
+        if scm.target in chosen and not allow_target:
+            raise ValueError(f"variables includes the target {scm.target!r}; "
+                             "pass allow_target=True to allow it")
+    else:
+        pool = list(scm.variables if allow_target else scm.predictors)
+        if n_variables is None:
+            n_variables = int(gen.integers(1, max(1, len(pool) // 2) + 1))
+        if _pos_int(n_variables, "n_variables") > len(pool):
+            raise ValueError(f"n_variables={n_variables} exceeds the {len(pool)} eligible "
+                             "variables")
+        chosen = [str(v) for v in gen.choice(pool, size=n_variables, replace=False)]
+    out = []
+    for var in chosen:
+        kind = str(gen.choice(kinds))
+        if kind == "do":
+            dist = ("gaussian", float(gen.uniform(*mean_r)), float(gen.uniform(*sd_r)))
+            out.append(Intervention("do", var, distribution=dist))
+        elif kind == "shift":
+            shift = float(gen.uniform(*shift_r) * gen.choice([-1.0, 1.0]))
+            out.append(Intervention("shift", var, shift=shift))
+        else:
+            out.append(Intervention("noise", var, scale=float(gen.uniform(*scale_r))))
+    return out
+
+
+def random_environments(scm: SCM, n_environments: int, *, observational: bool = True,
+                        rng: RNGLike = None, **kwargs: Any) -> dict[int, list[Intervention]]:
+    """Interventions for environments ``0 .. n_environments - 1``.
+
+    Environment 0 is observational (no interventions) if ``observational``; each
+    other one gets :func:`random_interventions` (``kwargs`` are passed on).
+
+    >>> envs = random_environments(random_scm(5, 1.5, rng=0), 3, rng=0)
+    >>> sorted(envs), envs[0]
+    ([0, 1, 2], [])
+    """
+    n_env, gen = _pos_int(n_environments, "n_environments"), _as_rng(rng)
+    return {e: [] if observational and e == 0 else random_interventions(scm, rng=gen, **kwargs)
+            for e in range(n_env)}
