@@ -1,0 +1,307 @@
+"""ICP speed benchmark: `icp_rl.icp` against Python's `causalicp` 0.1.1, on the same data.
+
+Three measurements, one run:
+
+1. compare: p = 12 predictors, 3 environments x 1000 rows, all 4096 sets. icp_rl best of
+   `--repeats`, causalicp once; time ratio; are the accepted sets and estimates identical?
+2. big:     p = 20, all 1,048,576 sets, 5 environments, 200,000 rows. icp_rl wall time and
+   peak RSS of a child process that runs only that call (target: < 10 s, < 1 GiB).
+   causalicp is skipped here: at its per-set speed it would need hours.
+3. scaling: p = 8, 3 environments, n = 1e4 .. 1e6 rows. icp_rl time next to one BLAS
+   pass `Z.T @ Z` over the same data (Z = [X, y]); fitted seconds-per-row slopes compared.
+
+Usage (causalicp lives only in the separate benchmark virtualenv, never in the project):
+
+    python3 -m venv .venv-bench
+    .venv-bench/bin/pip install numpy scipy pandas networkx scikit-learn tqdm causalicp==0.1.1
+    .venv-bench/bin/pip install -e . --no-deps
+    .venv-bench/bin/python benchmarks/icp_speed.py            # full run, writes RESULTS.md
+    .venv-bench/bin/python benchmarks/icp_speed.py --quick    # < 1 min, prints only
+    .venv/bin/python benchmarks/icp_speed.py --no-causalicp   # project venv, icp_rl only
+
+The markdown goes to stdout and, with `--out` (default benchmarks/RESULTS.md for a full
+run, nothing for `--quick`), replaces the block between the icp_speed markers there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import resource
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from _causalicp_runner import causalicp_set_pvalue, make_problem, run_causalicp
+
+ROOT = Path(__file__).resolve().parent.parent
+START, END = "<!-- icp_speed:start -->", "<!-- icp_speed:end -->"
+FULL = dict(compare=(12, 3, 1000), big=(20, 5, 200_000),
+            scaling=(8, 3, (10_000, 30_000, 100_000, 300_000, 1_000_000)))
+QUICK = dict(compare=(10, 3, 500), big=(14, 5, 50_000),
+             scaling=(8, 3, (10_000, 30_000, 100_000, 300_000)))
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="smaller sizes, under a minute")
+    ap.add_argument("--no-causalicp", action="store_true", help="skip the causalicp runs")
+    ap.add_argument("--no-icp-rl", action="store_true", help="skip icp_rl (debugging)")
+    ap.add_argument("--only", choices=("compare", "big", "scaling"), action="append",
+                    help="run only these measurements (repeatable)")
+    ap.add_argument("--out", default=None,
+                    help="markdown file to update (default: benchmarks/RESULTS.md for a full "
+                         "run, none for --quick); '-' to write nothing")
+    ap.add_argument("--alpha", type=float, default=0.05)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--repeats", type=int, default=3, help="icp_rl timings are best of this")
+    ap.add_argument("--child", nargs=4, type=float, metavar=("P", "K", "N", "SEED"),
+                    help=argparse.SUPPRESS)  # internal: one icp call, JSON on stdout
+    args = ap.parse_args(argv)
+    if args.out is None:
+        args.out = "-" if args.quick else str(ROOT / "benchmarks" / "RESULTS.md")
+    return args
+
+
+def import_icp_rl():
+    try:
+        import icp_rl
+    except ImportError:  # not installed in this venv: use the checkout this file is in
+        sys.path.insert(0, str(ROOT))
+        import icp_rl
+    return icp_rl
+
+
+def best_of(fn, repeats):
+    """(best wall seconds, last result) over `repeats` calls of fn()."""
+    best, out = float("inf"), None
+    for _ in range(max(1, repeats)):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def fmt_set(s):
+    return "{" + ", ".join(str(j) for j in sorted(s)) + "}"
+
+
+def fmt_s(t):
+    return "-" if t is None else (f"{t:.3f} s" if t >= 0.1 else f"{t * 1e3:.2f} ms")
+
+
+def table(header, rows):
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def machine_info():
+    info = {"nproc": os.cpu_count(), "usable cores": len(os.sched_getaffinity(0))}
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                info["cpu"] = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    info["python"] = platform.python_version()
+    info["numpy"] = np.__version__
+    try:
+        import scipy
+
+        info["scipy"] = scipy.__version__
+    except ImportError:
+        pass
+    try:
+        blas = np.show_config(mode="dicts")["Build Dependencies"]["blas"]
+        info["BLAS"] = f"{blas.get('name')} {blas.get('version', '')}".strip()
+    except Exception:  # older numpy has no mode="dicts"
+        pass
+    threads = {k: os.environ[k] for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+                                           "MKL_NUM_THREADS") if k in os.environ}
+    if threads:
+        info["thread env"] = " ".join(f"{k}={v}" for k, v in threads.items())
+    info["os"] = f"{os.uname().sysname} {os.uname().release} {os.uname().machine}"
+    return info
+
+
+# --------------------------------------------------------------------------- 1. compare
+def bench_compare(args, sizes):
+    p, K, m = sizes
+    prob = make_problem(p, K, m, args.seed)
+    row = {"p": p, "envs": K, "rows": K * m, "sets": 2**p, "parents": fmt_set(prob.parents)}
+    icp_res = cic = None
+    if not args.no_icp_rl:
+        icp = import_icp_rl().icp
+        row["icp_rl"], icp_res = best_of(
+            lambda: icp(prob.X, prob.y, prob.environments, alpha=args.alpha, progress=False),
+            args.repeats)
+    if not args.no_causalicp:
+        cic = run_causalicp(prob.X, prob.y, prob.environments, args.alpha)
+        row["causalicp"] = cic["seconds"]
+    notes = []
+    if icp_res is not None and cic is not None:
+        ours, theirs = set(icp_res.accepted_sets), set(cic["accepted_sets"])
+        row["identical"] = ours == theirs and frozenset(icp_res.causal_set) == cic["estimate"]
+        for S in sorted(ours ^ theirs, key=lambda s: (len(s), sorted(s)))[:5]:
+            pv = causalicp_set_pvalue(prob.X, prob.y, prob.environments, S, args.alpha)
+            side = "icp_rl only" if S in ours else "causalicp only"
+            notes.append(f"accepted by {side}: {fmt_set(S)} (causalicp p-value {pv:.4g})")
+        if len(ours ^ theirs) > 5:
+            notes.append(f"... {len(ours ^ theirs)} differing sets in all")
+    est = icp_res.causal_set if icp_res is not None else cic["estimate"] if cic else None
+    n_acc = len(icp_res.accepted_sets) if icp_res is not None else (
+        len(cic["accepted_sets"]) if cic else None)
+    ratio = (f"{row['causalicp'] / row['icp_rl']:.0f}x"
+             if "icp_rl" in row and "causalicp" in row else "-")
+    ident = {True: "yes", False: "**NO**"}.get(row.get("identical"), "-")
+    md = [f"### icp_rl vs causalicp 0.1.1: p = {p}, {K} environments x {m} rows, "
+          f"all {2**p} sets, alpha = {args.alpha}", "",
+          table([f"icp_rl (best of {args.repeats})", "causalicp (once)", "speed-up",
+                 "accepted sets", "identical sets + estimate", "estimate", "true parents"],
+                [[fmt_s(row.get("icp_rl")), fmt_s(row.get("causalicp")), ratio, n_acc,
+                  ident, "-" if est is None else fmt_set(est), row["parents"]]])]
+    if args.no_causalicp:
+        md += ["", "causalicp not run (`--no-causalicp`)."]
+    if notes:
+        md += [""] + [f"- {n}" for n in notes]
+    return "\n".join(md)
+
+
+# ------------------------------------------------------------------------------- 2. big
+def child(args):
+    """Runs in a fresh interpreter: build the data, one icp call, report JSON."""
+    p, K, n, seed = (int(v) for v in args.child)
+    prob = make_problem(p, K, n // K, seed)
+    icp = import_icp_rl().icp
+    rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    t0 = time.perf_counter()
+    res = icp(prob.X, prob.y, prob.environments, alpha=args.alpha, progress=False)
+    seconds = time.perf_counter() - t0
+    print(json.dumps({"seconds": seconds, "rss_before_kib": rss_before,
+                      "n_accepted": len(res.accepted_sets),
+                      "estimate": sorted(int(j) for j in res.causal_set),
+                      "parents": sorted(prob.parents)}))
+
+
+def bench_big(args, sizes):
+    p, K, n = sizes
+    head = (f"### icp_rl alone: p = {p}, all {2**p:,} sets, {K} environments, "
+            f"{n:,} rows in all")
+    if args.no_icp_rl:
+        return head + "\n\nskipped (`--no-icp-rl`)."
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", str(p), str(K), str(n),
+           str(args.seed), "--alpha", str(args.alpha)]
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    out = proc.stdout.read()
+    proc.stdout.close()
+    # wait4 gives this child's own rusage; ru_maxrss is its peak RSS in KiB on Linux.
+    _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        return head + f"\n\nchild process failed with exit code {proc.returncode}."
+    r = json.loads(out.strip().splitlines()[-1])
+    peak_mib, base_mib = usage.ru_maxrss / 1024, r["rss_before_kib"] / 1024
+    ok_t, ok_m = r["seconds"] < 10, peak_mib < 1024
+    return "\n".join([head, "", table(
+        ["icp call", "peak RSS (child)", "RSS before call", "child wall (incl. start-up, "
+         "data)", "accepted sets", "estimate", "true parents", "target < 10 s, < 1 GiB"],
+        [[fmt_s(r["seconds"]), f"{peak_mib:.0f} MiB", f"{base_mib:.0f} MiB", fmt_s(wall),
+          f"{r['n_accepted']:,}", fmt_set(r["estimate"]), fmt_set(r["parents"]),
+          ("met" if ok_t and ok_m else "**MISSED**")
+          + f" ({'ok' if ok_t else 'slow'}, {'ok' if ok_m else 'memory'})"]]), "",
+        "Peak RSS is `ru_maxrss` of a child process that only builds the data and makes "
+        "this one call (`os.wait4` rusage, as `RUSAGE_CHILDREN` reports it); it includes "
+        "the interpreter, numpy and the data. causalicp is not run here: it tests sets one "
+        "by one in Python (about 2 ms per set at p = 12), so 2^20 sets would take hours."])
+
+
+# --------------------------------------------------------------------------- 3. scaling
+def bench_scaling(args, sizes):
+    p, K, ns = sizes
+    rows, t_icp, t_blas, n_real = [], [], [], []
+    icp = None if args.no_icp_rl else import_icp_rl().icp
+    for n in ns:
+        prob = make_problem(p, K, n // K, args.seed)
+        Z = np.column_stack([prob.X, prob.y])
+        tb, _ = best_of(lambda Z=Z: Z.T @ Z, max(5, args.repeats))
+        ti = None
+        if icp is not None:
+            ti, _ = best_of(lambda prob=prob: icp(prob.X, prob.y, prob.environments,
+                                                   alpha=args.alpha, progress=False),
+                            args.repeats)
+            t_icp.append(ti)
+        n_real.append(len(prob.y))
+        t_blas.append(tb)
+        rows.append([f"{len(prob.y):,}", fmt_s(ti), fmt_s(tb),
+                     "-" if ti is None else f"{ti / tb:.1f}"])
+    md = [f"### Time vs n: p = {p}, {K} environments, all {2**p} sets", "",
+          table(["rows", f"icp_rl (best of {args.repeats})", "one `Z.T @ Z` pass",
+                 "ratio"], rows)]
+    if len(n_real) >= 2:
+        b_blas = np.polyfit(n_real, t_blas, 1)[0]
+        fit = f"Least-squares fit t = a + b n: `Z.T @ Z` b = {b_blas * 1e9:.2f} ns/row"
+        if t_icp:
+            a_icp, b_icp = np.polyfit(n_real, t_icp, 1)[::-1]
+            fit += (f"; icp_rl b = {b_icp * 1e9:.2f} ns/row ({b_icp / b_blas:.1f}x the BLAS "
+                    f"pass), a = {fmt_s(max(a_icp, 0.0))} fixed cost of the {2**p} sets")
+        md += ["", fit + "."]
+    return "\n".join(md)
+
+
+# -------------------------------------------------------------------------------- main
+def write_section(path, text):
+    path = Path(path)
+    block = f"{START}\n{text}\n{END}"
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(f"# Benchmark results\n\n{block}\n")
+        return
+    old = path.read_text()
+    i, j = old.find(START), old.find(END)
+    if i >= 0 and j > i:
+        new = old[:i] + block + old[j + len(END):]
+    else:
+        new = old.rstrip("\n") + "\n\n" + block + "\n"
+    path.write_text(new)
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    if args.child:
+        return child(args)
+    sizes = QUICK if args.quick else FULL
+    todo = args.only or ["compare", "big", "scaling"]
+    exe = os.path.relpath(sys.executable)
+    exe = sys.executable if exe.startswith("..") else exe
+    command = shlex.join([exe, os.path.relpath(__file__)] + sys.argv[1:])
+    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    info = machine_info()
+    parts = ["## ICP speed" + (" (quick sizes)" if args.quick else ""), "",
+             f"Command: `{command}` ({stamp})", "",
+             table(list(info), [list(info.values())])]
+    benches = {"compare": bench_compare, "big": bench_big, "scaling": bench_scaling}
+    for name in todo:
+        t0 = time.perf_counter()
+        print(f"[icp_speed] {name} ...", file=sys.stderr, flush=True)
+        parts += ["", benches[name](args, sizes[name])]
+        print(f"[icp_speed] {name} done in {time.perf_counter() - t0:.1f} s",
+              file=sys.stderr, flush=True)
+    text = "\n".join(parts)
+    print(text)
+    if args.out != "-":
+        write_section(args.out, text)
+        print(f"[icp_speed] wrote {args.out}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
