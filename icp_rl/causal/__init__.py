@@ -1,6 +1,6 @@
 """Statistics: invariant causal prediction, invariance tests, sufficient statistics."""
 
-from .icp import icp, icp_from_moments
+from .linear_icp import icp, icp_from_moments
 from .moments import EnvironmentMoments, Moments
 from .result import EnvironmentSummary, ICPResult, SetCoefficients
 

@@ -10,7 +10,7 @@ from sklearn.base import BaseEstimator
 from sklearn.feature_selection import SelectorMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from .icp import icp
+from .linear_icp import icp
 
 __all__ = ["ICP", "SingleEnvironmentWarning"]
 

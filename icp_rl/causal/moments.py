@@ -16,7 +16,7 @@ import numpy as np
 
 __all__ = ["Moments", "EnvironmentMoments"]
 
-_CHUNK_ROWS = 1 << 16
+_CHUNK_ROWS = 16384
 
 
 @dataclass(frozen=True)
@@ -50,21 +50,33 @@ class Moments:
 
     @classmethod
     def from_rows(cls, Z: np.ndarray) -> Moments:
-        """Moments of the rows of ``Z`` (processed in chunks to bound memory)."""
+        """Moments of the rows of ``Z`` (processed in chunks to bound memory).
+
+        Each chunk is shifted by its first row before the cross product, ``M = S'S -
+        u u' / n`` with ``S = Z - z_0`` and ``u = S' 1``, so the cost is one subtraction and
+        one BLAS pass, and an offset common to all rows (say 1e6) cancels exactly.
+        """
         Z = np.asarray(Z, dtype=np.float64)
-        n, d = Z.shape
-        if n == 0:
-            return cls.empty(d)
-        if n <= _CHUNK_ROWS:
-            mean = Z.mean(axis=0)
-            C = Z - mean
-            # Second-order correction: removes the rounding error of the mean.
-            mean = mean + C.mean(axis=0)
-            C = Z - mean
-            return cls(n, mean, C.T @ C)
-        out = cls.empty(d)
+        return cls.from_columns(Z[:, :-1], Z[:, -1]) if Z.shape[1] else cls.empty(0)
+
+    @classmethod
+    def from_columns(cls, X: np.ndarray, y: np.ndarray) -> Moments:
+        """Moments of the rows of ``[X, y]`` without materialising the joined matrix."""
+        n, p = X.shape
+        out = cls.empty(p + 1)
+        shifted = np.empty((min(n, _CHUNK_ROWS), p + 1))
         for start in range(0, n, _CHUNK_ROWS):
-            out = out.merge(cls.from_rows(Z[start:start + _CHUNK_ROWS]))
+            Xb = X[start:start + _CHUNK_ROWS]
+            yb = y[start:start + _CHUNK_ROWS]
+            m = len(yb)
+            S = shifted[:m]
+            origin = np.append(Xb[0], yb[0])
+            np.subtract(Xb, origin[:p], out=S[:, :p])
+            np.subtract(yb, origin[p], out=S[:, p])
+            u = S.sum(axis=0)
+            comoment = S.T @ S - np.outer(u, u) / m
+            comoment = (comoment + comoment.T) / 2.0
+            out = out.merge(cls(m, origin + u / m, comoment))
         return out
 
     def merge(self, other: Moments) -> Moments:
@@ -109,13 +121,16 @@ class EnvironmentMoments:
         cls, X: np.ndarray, y: np.ndarray, codes: np.ndarray, n_environments: int
     ) -> EnvironmentMoments:
         """Compute the moments from rows; ``codes`` holds environment indices 0..K-1."""
-        Z = np.column_stack([X, y]) if X.size else y[:, None]
-        order = np.argsort(codes, kind="stable")
-        bounds = np.searchsorted(codes[order], np.arange(n_environments + 1))
-        Zs = Z[order]
-        return cls(tuple(
-            Moments.from_rows(Zs[bounds[k]:bounds[k + 1]]) for k in range(n_environments)
-        ))
+        X = np.asarray(X, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        codes = np.asarray(codes)
+        if codes.size and np.all(codes[1:] >= codes[:-1]):
+            bounds = np.searchsorted(codes, np.arange(n_environments + 1))
+            blocks = [slice(bounds[k], bounds[k + 1]) for k in range(n_environments)]
+        else:
+            blocks = [np.flatnonzero(codes == k) for k in range(n_environments)]
+        out = [Moments.from_columns(X[rows], y[rows]) for rows in blocks]
+        return cls(tuple(out))
 
     def merge(self, other: EnvironmentMoments) -> EnvironmentMoments:
         """Add another chunk of rows (with the same environments) to these statistics."""
