@@ -4,7 +4,8 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-fast lint bench clean
+.PHONY: demo test test-fast lint bench bench-quick clean
+BENCH := .venv-bench
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -26,8 +27,20 @@ test-fast: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/python -m ruff check .
 
-bench: $(STAMP)
-	$(BIN)/python benchmarks/icp_speed.py --quick
+# Benchmarks run in their own venv: causalicp (the comparison) is never a project dependency.
+$(BENCH)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(BENCH)
+	$(BENCH)/bin/python -m pip install --quiet --upgrade pip
+	$(BENCH)/bin/python -m pip install --quiet -e ".[plot]" causalicp==0.1.1
+	touch $(BENCH)/.installed
+
+bench: $(BENCH)/.installed
+	$(BENCH)/bin/python benchmarks/icp_speed.py
+	$(BENCH)/bin/python benchmarks/icp_statistics.py
+
+bench-quick: $(BENCH)/.installed
+	$(BENCH)/bin/python benchmarks/icp_speed.py --quick
+	$(BENCH)/bin/python benchmarks/icp_statistics.py --quick
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache
+	rm -rf $(VENV) $(BENCH) build *.egg-info .pytest_cache .ruff_cache

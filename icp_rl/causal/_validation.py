@@ -162,12 +162,19 @@ def encode_environments(environments: object, n: int) -> tuple[np.ndarray, tuple
         raise ValueError(
             f"environments has {len(values)} labels but X has {n} rows; pass one label per row"
         )
-    if pd.isna(pd.Series(values, dtype=object)).any():
+    if values.dtype.kind in "biu":
+        pass  # integer labels cannot be missing
+    elif values.dtype.kind == "f":
+        if np.isnan(values).any():
+            raise ValueError("environments contains missing labels (NaN); give every row one")
+    elif pd.isna(pd.Series(values, dtype=object)).any():
         raise ValueError("environments contains missing labels (NaN/None); give every row one")
-    for v in values[: min(len(values), 1)]:
-        if not isinstance(v, Hashable):
-            raise TypeError(f"environment labels must be hashable, got {type(v).__name__}")
-    codes, uniques = pd.factorize(pd.Series(values), sort=False)
+    if values.dtype == object:
+        for v in values[: min(len(values), 1)]:
+            if not isinstance(v, Hashable):
+                raise TypeError(
+                    f"environment labels must be hashable, got {type(v).__name__}")
+    codes, uniques = pd.factorize(values, sort=False)
     labels = tuple(u.item() if isinstance(u, np.generic) else u for u in uniques)
     return codes.astype(np.int64), labels
 
@@ -179,15 +186,22 @@ def validate_icp_data(
     *,
     min_environments: int = 2,
     min_rows_per_environment: int = 3,
+    check_finite: bool = True,
 ) -> ValidatedData:
-    """Validate and convert ``X``, ``y`` and ``environments`` for ICP."""
+    """Validate and convert ``X``, ``y`` and ``environments`` for ICP.
+
+    With ``check_finite=False`` the caller promises to call :func:`check_finite_moments`
+    on statistics computed from the data (a NaN or inf in the rows propagates into them),
+    which saves one pass over the rows.
+    """
     Xa, names = _as_2d_float(X)
     ya = _as_1d_float(y)
     if Xa.shape[0] != ya.shape[0]:
         raise ValueError(
             f"X has {Xa.shape[0]} rows but y has {ya.shape[0]} values; they must match"
         )
-    _check_finite(Xa, ya, names)
+    if check_finite:
+        _check_finite(Xa, ya, names)
     codes, labels = encode_environments(environments, Xa.shape[0])
     if len(labels) < min_environments:
         raise ValueError(
@@ -203,6 +217,18 @@ def validate_icp_data(
             + ", ".join(f"{lab!r} ({m} rows)" for lab, m in small)
             + "; merge or drop these environments"
         )
-    if np.ptp(ya) == 0:
+    if check_finite and np.ptp(ya) == 0:
         raise ValueError("y is constant; ICP needs a response that varies")
     return ValidatedData(Xa, ya, codes, labels, names)
+
+
+def check_finite_moments(data: ValidatedData, moments) -> None:
+    """Raise the NaN/inf error for ``data`` if its moments are not finite."""
+    finite = all(np.isfinite(m.comoment).all() and np.isfinite(m.mean).all()
+                 for m in moments.per_environment)
+    if finite:
+        return
+    _check_finite(data.X, data.y, data.feature_names)
+    raise ValueError(
+        "the data overflow in squared sums (values near 1e150 or beyond); rescale X and y"
+    )

@@ -12,7 +12,7 @@ from tqdm.auto import tqdm
 
 from ._engine import EXACT_FIT_TOLERANCE, LinearEngine
 from ._subsets import SetPValues, combination_chunks, count_subsets
-from ._validation import check_alpha, validate_icp_data
+from ._validation import check_alpha, check_finite_moments, validate_icp_data
 from .invariance_tests import (
     approximate_pvalues,
     callable_pvalues,
@@ -111,10 +111,11 @@ def icp(
     alpha = check_alpha(alpha)
     test_spec = resolve_test(test)
     gof_value = max(0.01, alpha) if gof is None else check_alpha(gof, "gof")
-    data = validate_icp_data(X, y, environments)
+    data = validate_icp_data(X, y, environments, check_finite=False)
     p = data.X.shape[1]
     m = _check_max_set_size(max_set_size, p)
     moments = EnvironmentMoments.from_arrays(data.X, data.y, data.codes, len(data.labels))
+    check_finite_moments(data, moments)
     rows = (data.X, data.y, data.codes) if callable(test_spec) else None
     return icp_from_moments(
         moments, data.feature_names, data.labels, alpha=alpha, test=test_spec,

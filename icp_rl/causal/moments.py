@@ -63,6 +63,11 @@ class Moments:
     def from_columns(cls, X: np.ndarray, y: np.ndarray) -> Moments:
         """Moments of the rows of ``[X, y]`` without materialising the joined matrix."""
         n, p = X.shape
+        with np.errstate(all="ignore"):  # non-finite input is reported by the caller
+            return cls._from_columns(X, y, n, p)
+
+    @classmethod
+    def _from_columns(cls, X: np.ndarray, y: np.ndarray, n: int, p: int) -> Moments:
         out = cls.empty(p + 1)
         shifted = np.empty((min(n, _CHUNK_ROWS), p + 1))
         for start in range(0, n, _CHUNK_ROWS):
@@ -73,7 +78,7 @@ class Moments:
             origin = np.append(Xb[0], yb[0])
             np.subtract(Xb, origin[:p], out=S[:, :p])
             np.subtract(yb, origin[p], out=S[:, p])
-            u = S.sum(axis=0)
+            u = np.ones(m) @ S
             comoment = S.T @ S - np.outer(u, u) / m
             comoment = (comoment + comoment.T) / 2.0
             out = out.merge(cls(m, origin + u / m, comoment))
