@@ -32,6 +32,11 @@ class PooledFit:
     rank: np.ndarray  # (B,) number of non-aliased columns
     L: np.ndarray  # (B, s, s) Cholesky factors
 
+    def select(self, mask: np.ndarray) -> PooledFit:
+        """The fits of the sets where ``mask`` is True."""
+        return PooledFit(self.beta[mask], self.kept[mask], self.rss[mask], self.rank[mask],
+                         self.L[mask])
+
 
 class LinearEngine:
     """Pooled and per-environment regression statistics for candidate sets.

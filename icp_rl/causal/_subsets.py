@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import itertools
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from math import comb
 
 import numpy as np
 
-__all__ = ["count_subsets", "combination_chunks", "lexicographic_rank", "SetPValues"]
+__all__ = ["count_subsets", "combination_chunks", "lexicographic_rank", "SetPValues", "SetList"]
 
 
 def count_subsets(p: int, max_size: int) -> int:
@@ -119,3 +119,52 @@ class SetPValues(Mapping):
                 v = pv[start:start + (1 << 16)]
                 best = np.maximum(best, np.where(m, -np.inf, v[:, None]).max(axis=0))
         return np.maximum(best, 0.0)
+
+
+class SetList(Sequence):
+    """Read-only sequence of frozensets stored as index arrays (built on access).
+
+    Hundreds of thousands of accepted sets cost a byte per member here instead of a
+    Python frozenset each; indexing or iterating creates the frozensets on the fly.
+    """
+
+    def __init__(self, index_levels: list[np.ndarray]):
+        self._levels = [a for a in index_levels if len(a)]
+        for a in self._levels:
+            a.setflags(write=False)
+        self._offsets = np.cumsum([0] + [len(a) for a in self._levels])
+
+    def __len__(self) -> int:
+        return int(self._offsets[-1])
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return tuple(self[j] for j in range(*i.indices(len(self))))
+        n = len(self)
+        if i < 0:
+            i += n
+        if not 0 <= i < n:
+            raise IndexError("set index out of range")
+        level = int(np.searchsorted(self._offsets, i, side="right") - 1)
+        return frozenset(self._levels[level][i - self._offsets[level]].tolist())
+
+    def __iter__(self) -> Iterator[frozenset]:
+        for a in self._levels:
+            for row in a.tolist():
+                yield frozenset(row)
+
+    def __eq__(self, other: object) -> bool:
+        if isinstance(other, (SetList, tuple, list)):
+            return len(self) == len(other) and all(a == b for a, b in zip(self, other))
+        return NotImplemented
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        head = ", ".join(str(set(s)) for s in self[:3])
+        more = ", ..." if len(self) > 3 else ""
+        return f"SetList([{head}{more}], {len(self)} sets)"
+
+    def index_levels(self) -> list[np.ndarray]:
+        """The underlying ``(B, s)`` index arrays, one per chunk."""
+        return list(self._levels)

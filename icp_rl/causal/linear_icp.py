@@ -10,8 +10,8 @@ import numpy as np
 from scipy import stats
 from tqdm.auto import tqdm
 
-from ._engine import EXACT_FIT_TOLERANCE, LinearEngine
-from ._subsets import SetPValues, combination_chunks, count_subsets
+from ._engine import EXACT_FIT_TOLERANCE, LinearEngine, PooledFit
+from ._subsets import SetList, SetPValues, combination_chunks, count_subsets
 from ._validation import check_alpha, check_finite_moments, validate_icp_data
 from .invariance_tests import (
     approximate_pvalues,
@@ -186,28 +186,22 @@ def icp_from_moments(
     show = (total >= PROGRESS_THRESHOLD) if progress is None else bool(progress)
     idx_levels: list[np.ndarray] = []
     pv_levels: list[np.ndarray] = []
-    accepted_chunks: list[np.ndarray] = []
-    intersection: np.ndarray | None = None
+    accepted = _Accepted(p, alpha)
     complete = True
     bar = tqdm(total=total, disable=not show, unit="sets", desc="ICP", file=sys.stderr,
                leave=False)
     try:
         for s in range(m + 1):
             for idx in combination_chunks(p, s, _chunk_size(s, K, p)):
-                pv = _set_pvalues(engine, idx, test_spec, sizes, rows)
+                pv, fit = _set_pvalues(engine, idx, test_spec, sizes, rows)
                 idx_levels.append(idx)
                 pv_levels.append(pv)
-                accepted = pv > alpha
-                if accepted.any():
-                    acc = idx[accepted]
-                    accepted_chunks.append(acc)
-                    member = np.zeros((len(acc), p), dtype=bool)
-                    if s:
-                        np.put_along_axis(member, acc.astype(np.intp), True, axis=1)
-                    both = member.all(axis=0)
-                    intersection = both if intersection is None else intersection & both
+                keep = pv > alpha
+                if keep.any():
+                    acc = idx[keep]
+                    accepted.add(acc, *engine.coefficients(acc, fit.select(keep)))
                 bar.update(len(pv))
-                if stop_if_empty and intersection is not None and not intersection.any():
+                if stop_if_empty and accepted.intersection_is_empty():
                     complete = bool(sum(len(v) for v in pv_levels) == total)
                     break
             else:
@@ -216,23 +210,23 @@ def icp_from_moments(
     finally:
         bar.close()
     store = SetPValues(p, idx_levels, pv_levels)
-    return _assemble(engine, store, accepted_chunks, intersection, alpha, gof, test_name, m,
-                     complete, feature_names, labels, sizes)
+    return _assemble(store, accepted, alpha, gof, test_name, m, complete, feature_names,
+                     labels, sizes)
 
 
 def _set_pvalues(engine: LinearEngine, idx: np.ndarray, test_spec, sizes: np.ndarray,
-                 rows) -> np.ndarray:
+                 rows) -> tuple[np.ndarray, PooledFit]:
     fit = engine.pooled_fit(idx)
     if test_spec == "approximate":
         means, ss = engine.residual_moments(idx, fit.beta)
-        return approximate_pvalues(means, ss, sizes, fit.rss <= EXACT_FIT_TOLERANCE)
+        return approximate_pvalues(means, ss, sizes, fit.rss <= EXACT_FIT_TOLERANCE), fit
     if test_spec == "exact":
         K = len(sizes)
         rest = [engine.rest_fit(idx, k) for k in range(K)]
         rss_rest = np.stack([r.rss for r in rest], axis=1)
         rank_rest = np.stack([r.rank for r in rest], axis=1).astype(np.float64)
         totals = np.array([engine.rest_total(k) for k in range(K)])
-        return exact_pvalues(fit.rss, rss_rest, rank_rest, sizes, totals)
+        return exact_pvalues(fit.rss, rss_rest, rank_rest, sizes, totals), fit
     X, y, codes = rows
     coef, _, intercept = engine.coefficients(idx, fit)
     out = np.empty(len(idx))
@@ -240,47 +234,83 @@ def _set_pvalues(engine: LinearEngine, idx: np.ndarray, test_spec, sizes: np.nda
         cols = idx[b].astype(np.intp)
         resid = y - intercept[b] - X[:, cols] @ coef[b]
         out[b] = callable_pvalues(test_spec, resid, codes, len(sizes))
-    return out
+    return out, fit
 
 
-def _assemble(engine, store, accepted_chunks, intersection, alpha, gof, test_name, m,
-              complete, feature_names, labels, sizes) -> ICPResult:
+class _Accepted:
+    """Accumulates accepted sets chunk by chunk: coefficients, intersection, interval hull."""
+
+    def __init__(self, p: int, alpha: float):
+        self.p = p
+        self.z = stats.norm.ppf(1.0 - alpha / 4.0)
+        self.index_chunks: list[np.ndarray] = []
+        self.estimate: list[np.ndarray] = []
+        self.std_error: list[np.ndarray] = []
+        self.intercept: list[np.ndarray] = []
+        self.included: list[np.ndarray] = []
+        self.intersection = np.ones(p, dtype=bool)
+        self.lower = np.full(p, np.inf)
+        self.upper = np.full(p, -np.inf)
+
+    def __len__(self) -> int:
+        return sum(len(a) for a in self.index_chunks)
+
+    def add(self, acc: np.ndarray, coef: np.ndarray, se: np.ndarray,
+            intercept: np.ndarray) -> None:
+        B, p = len(acc), self.p
+        est = np.zeros((B, p))
+        err = np.zeros((B, p))
+        inc = np.zeros((B, p), dtype=bool)
+        if acc.shape[1]:
+            ii = acc.astype(np.intp)
+            np.put_along_axis(est, ii, coef, axis=1)
+            np.put_along_axis(err, ii, se, axis=1)
+            np.put_along_axis(inc, ii, True, axis=1)
+        self.index_chunks.append(acc)
+        self.estimate.append(est)
+        self.std_error.append(err)
+        self.intercept.append(intercept)
+        self.included.append(inc)
+        self.intersection &= inc.all(axis=0)
+        # {0} for variables outside a set: the hull then contains 0.
+        with np.errstate(invalid="ignore"):
+            lo = np.where(inc, est - self.z * err, 0.0).min(axis=0)
+            hi = np.where(inc, est + self.z * err, 0.0).max(axis=0)
+        self.lower = np.minimum(self.lower, lo)
+        self.upper = np.maximum(self.upper, hi)
+
+    def intersection_is_empty(self) -> bool:
+        return bool(self.index_chunks) and not self.intersection.any()
+
+    def coefficients(self) -> SetCoefficients:
+        p = self.p
+        if not self.index_chunks:
+            return SetCoefficients(SetList([]), np.zeros((0, p)), np.zeros((0, p)),
+                                   np.zeros(0), np.zeros((0, p), dtype=bool))
+        return SetCoefficients(SetList(self.index_chunks), np.concatenate(self.estimate),
+                               np.concatenate(self.std_error),
+                               np.concatenate(self.intercept), np.concatenate(self.included))
+
+    def intervals(self) -> tuple[np.ndarray, np.ndarray]:
+        """Hull of ``coef +- z se`` over accepted sets and the maximin effects."""
+        if not self.index_chunks:
+            return np.zeros((self.p, 2)), np.zeros(self.p)
+        conf = np.column_stack([self.lower, self.upper])
+        L, U = self.lower, self.upper
+        same_side = np.sign(L) * np.sign(U) >= 0
+        maximin = np.where(same_side, np.sign(U) * np.minimum(np.abs(L), np.abs(U)), 0.0)
+        return conf, maximin
+
+
+def _assemble(store, accepted: _Accepted, alpha, gof, test_name, m, complete, feature_names,
+              labels, sizes) -> ICPResult:
     p = len(feature_names)
     best = max((float(pv.max()) for _, pv in store.levels() if len(pv)), default=0.0)
     rejected = best <= gof
-    accepted_sets: list[frozenset] = []
-    est_rows, se_rows, icpt_rows, inc_rows = [], [], [], []
-    for acc in accepted_chunks:
-        fit = engine.pooled_fit(acc)
-        coef, se, intercept = engine.coefficients(acc, fit)
-        full_c = np.zeros((len(acc), p))
-        full_s = np.zeros((len(acc), p))
-        inc = np.zeros((len(acc), p), dtype=bool)
-        if acc.shape[1]:
-            ii = acc.astype(np.intp)
-            np.put_along_axis(full_c, ii, coef, axis=1)
-            np.put_along_axis(full_s, ii, se, axis=1)
-            np.put_along_axis(inc, ii, True, axis=1)
-        est_rows.append(full_c)
-        se_rows.append(full_s)
-        icpt_rows.append(intercept)
-        inc_rows.append(inc)
-        accepted_sets.extend(frozenset(r) for r in acc.tolist())
-    if accepted_sets:
-        estimate = np.concatenate(est_rows)
-        std_error = np.concatenate(se_rows)
-        intercepts = np.concatenate(icpt_rows)
-        included = np.concatenate(inc_rows)
-    else:
-        estimate = np.zeros((0, p))
-        std_error = np.zeros((0, p))
-        intercepts = np.zeros(0)
-        included = np.zeros((0, p), dtype=bool)
-    coefficients = SetCoefficients(tuple(accepted_sets), estimate, std_error, intercepts,
-                                   included)
+    coefficients = accepted.coefficients()
     notes: list[str] = []
-    causal = frozenset() if intersection is None else frozenset(
-        int(j) for j in np.flatnonzero(intersection))
+    causal = frozenset(int(j) for j in np.flatnonzero(accepted.intersection)) if len(
+        accepted) else frozenset()
     if rejected:
         notes.append(f"model rejected: best set p-value {best:.3g} <= gof {gof:g}")
         causal = frozenset()
@@ -289,13 +319,13 @@ def _assemble(engine, store, accepted_chunks, intersection, alpha, gof, test_nam
         maximin = None
     else:
         pvalues = store.max_excluding()
-        conf_int, maximin = _intervals(estimate, std_error, included, alpha)
+        conf_int, maximin = accepted.intervals()
     if not complete:
         notes.append("stopped early (stop_if_empty): the estimate is empty; p-values, "
                      "accepted sets and intervals cover only the sets tested")
     return ICPResult(
         causal_set=causal,
-        accepted_sets=tuple(accepted_sets),
+        accepted_sets=coefficients.sets,
         set_pvalues=store,
         pvalues=pvalues,
         conf_int=conf_int,
@@ -312,19 +342,3 @@ def _assemble(engine, store, accepted_chunks, intersection, alpha, gof, test_nam
         complete=complete,
         notes=tuple(notes),
     )
-
-
-def _intervals(estimate, std_error, included, alpha):
-    """Hull over accepted sets of ``coef +- z se`` (``{0}`` for variables not in a set)."""
-    p = estimate.shape[1]
-    if len(estimate) == 0:
-        return np.zeros((p, 2)), np.zeros(p)
-    z = stats.norm.ppf(1.0 - alpha / 4.0)
-    with np.errstate(invalid="ignore"):
-        lo = np.where(included, estimate - z * std_error, 0.0)
-        hi = np.where(included, estimate + z * std_error, 0.0)
-    conf = np.column_stack([lo.min(axis=0), hi.max(axis=0)])
-    L, U = conf[:, 0], conf[:, 1]
-    same_side = np.sign(L) * np.sign(U) >= 0
-    maximin = np.where(same_side, np.sign(U) * np.minimum(np.abs(L), np.abs(U)), 0.0)
-    return conf, maximin

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from ._subsets import SetPValues
+from ._subsets import SetList, SetPValues
 
 __all__ = ["ICPResult", "SetCoefficients", "EnvironmentSummary"]
 
@@ -46,7 +46,7 @@ class SetCoefficients:
     combination of the other members) has estimate 0 and standard error ``inf``.
     """
 
-    sets: tuple[frozenset, ...]
+    sets: SetList
     estimate: np.ndarray
     std_error: np.ndarray
     intercept: np.ndarray
@@ -71,8 +71,8 @@ class ICPResult:
     causal_set : frozenset of int
         Estimated causal predictors (0-based column indices): the intersection of all
         accepted sets, empty when none is accepted.
-    accepted_sets : tuple of frozenset
-        Sets whose invariance test gave p-value > alpha, in test order.
+    accepted_sets : SetList
+        Sequence of frozensets: the sets whose invariance test gave p-value > alpha, in test order.
     set_pvalues : SetPValues
         p-value of every tested set (mapping frozenset -> float), the empty set included.
     pvalues : ndarray of shape (p,)
@@ -92,7 +92,7 @@ class ICPResult:
     """
 
     causal_set: frozenset
-    accepted_sets: tuple[frozenset, ...]
+    accepted_sets: SetList
     set_pvalues: SetPValues
     pvalues: np.ndarray
     conf_int: np.ndarray | None

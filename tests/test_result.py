@@ -1,0 +1,77 @@
+"""ICPResult: summary, JSON, immutability, stop_if_empty and progress output."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import icp_rl
+from icp_rl.demo import example_data
+
+
+@pytest.fixture(scope="module")
+def result():
+    X, y, env = example_data(500, seed=0)
+    return icp_rl.icp(X, y, env)
+
+
+def test_summary_lists_every_variable_and_the_estimate(result):
+    text = result.summary()
+    for name in result.feature_names:
+        assert name in text
+    assert "estimated causal predictors: X1, X2" in text
+
+
+def test_to_dict_round_trips_through_json(result):
+    d = json.loads(json.dumps(result.to_dict()))
+    assert d["causal_names"] == ["X1", "X2"]
+    assert len(d["set_pvalues"]) == 32
+    assert d["conf_int"]["X1"][0] == pytest.approx(result.conf_int[0, 0])
+    assert d["accepted_sets"] == [sorted(s) for s in result.accepted_sets]
+
+
+def test_result_is_immutable(result):
+    with pytest.raises(AttributeError):
+        result.alpha = 0.1
+    with pytest.raises(ValueError):
+        result.pvalues[0] = 0.5
+    with pytest.raises(ValueError):
+        result.conf_int[0, 0] = 0.0
+
+
+def test_stop_if_empty_stops_once_the_estimate_is_empty():
+    rng = np.random.default_rng(0)
+    env = np.repeat([0, 1, 2], 200)
+    X = rng.normal(size=(600, 8))
+    y = rng.normal(size=600)  # nothing causes y: the empty set is accepted first
+    full = icp_rl.icp(X, y, env)
+    early = icp_rl.icp(X, y, env, stop_if_empty=True)
+    assert early.causal_set == full.causal_set == frozenset()
+    assert early.n_sets_tested < full.n_sets_tested
+    assert not early.complete and full.complete
+    assert any("stopped early" in note for note in early.notes)
+
+
+def test_progress_bar_goes_to_stderr_and_can_be_silenced(capsys):
+    X, y, env = example_data(50, seed=1)
+    icp_rl.icp(X, y, env, progress=True)
+    assert "ICP" in capsys.readouterr().err
+    icp_rl.icp(X, y, env, progress=False)
+    captured = capsys.readouterr()
+    assert captured.err == "" and captured.out == ""
+
+
+def test_model_rejection_when_mechanism_of_y_changes():
+    rng = np.random.default_rng(5)
+    env = np.repeat([0, 1], 400)
+    X = rng.normal(size=(800, 2))
+    X[:, 0] += 2.0 * env
+    y = np.where(env == 0, 1.0, -1.0) * X[:, 0] + rng.normal(size=800)
+    result = icp_rl.icp(X, y, env)
+    assert result.model_rejected
+    assert result.conf_int is None and result.maximin is None
+    assert np.all(result.pvalues == 1)
+    assert result.causal_set == frozenset()
+    assert "MODEL REJECTED" in result.summary()
