@@ -106,3 +106,27 @@ def test_callable_test_matches_builtin():
     assert a.test == "callable:welch_and_f"
     for S, p in b.set_pvalues.items():
         np.testing.assert_allclose(a.set_pvalues[S], min(p, 1.0), rtol=1e-9)
+
+
+def test_covariates_enter_every_fit():
+    """With covariates C, set S is tested as y on [1, C, X_S]: same as the reference on
+    [X, C] restricted to sets that contain every covariate."""
+    X, y, codes = make_data(4, p=4)
+    C, Xs = X[:, 3:], X[:, :3]
+    result = icp_rl.icp(Xs, y, codes, covariates=C)
+    ref = all_set_pvalues(np.column_stack([C, Xs]), y, codes)
+    assert len(result.set_pvalues) == 8
+    for S, p in result.set_pvalues.items():
+        key = frozenset({0} | {j + 1 for j in S})
+        np.testing.assert_allclose(p, ref[key], rtol=1e-9)
+    for i, S in enumerate(result.coefficients.sets):
+        est, se = coefficients(np.column_stack([C, Xs]), y, [0] + [j + 1 for j in sorted(S)])
+        np.testing.assert_allclose(result.coefficients.estimate[i, sorted(S)], est[1:],
+                                   rtol=1e-9)
+        np.testing.assert_allclose(result.coefficients.std_error[i, sorted(S)], se[1:],
+                                   rtol=1e-9)
+    exact = icp_rl.icp(Xs, y, codes, covariates=C, test="exact")
+    ref_exact = all_set_pvalues(np.column_stack([C, Xs]), y, codes, test="exact")
+    for S, p in exact.set_pvalues.items():
+        np.testing.assert_allclose(p, ref_exact[frozenset({0} | {j + 1 for j in S})],
+                                   rtol=1e-9)

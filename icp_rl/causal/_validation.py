@@ -232,3 +232,20 @@ def check_finite_moments(data: ValidatedData, moments) -> None:
     raise ValueError(
         "the data overflow in squared sums (values near 1e150 or beyond); rescale X and y"
     )
+
+
+def validate_covariates(covariates: object, n: int) -> np.ndarray:
+    """Check the always-included covariate columns: numeric, 2-D, finite, n rows."""
+    try:
+        arr, _ = _as_2d_float(covariates)
+    except (TypeError, ValueError) as exc:
+        raise type(exc)(str(exc).replace("X ", "covariates ", 1)) from exc
+    if arr.shape[0] != n:
+        raise ValueError(f"covariates has {arr.shape[0]} rows but X has {n}; they must match")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        raise ValueError(
+            f"covariates contains {int(bad.sum())} NaN or infinite value(s); drop or impute "
+            "those rows"
+        )
+    return arr

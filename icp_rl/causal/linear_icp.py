@@ -12,7 +12,12 @@ from tqdm.auto import tqdm
 
 from ._engine import EXACT_FIT_TOLERANCE, LinearEngine, PooledFit
 from ._subsets import SetList, SetPValues, combination_chunks, count_subsets
-from ._validation import check_alpha, check_finite_moments, validate_icp_data
+from ._validation import (
+    check_alpha,
+    check_finite_moments,
+    validate_covariates,
+    validate_icp_data,
+)
 from .invariance_tests import (
     approximate_pvalues,
     callable_pvalues,
@@ -54,6 +59,7 @@ def icp(
     gof: float | None = None,
     stop_if_empty: bool = False,
     progress: bool | None = None,
+    covariates: object = None,
 ) -> ICPResult:
     """Invariant causal prediction of ``y`` from the columns of ``X``.
 
@@ -90,6 +96,9 @@ def icp(
         then known to be empty; p-values and intervals are partial).
     progress : bool, optional
         Show a progress bar (tqdm, on stderr); default: only for large searches.
+    covariates : array-like of shape (n, c), optional
+        Columns included in every regression but never selected (for example the actions
+        of a transition): each set S is tested as the model of y on [1, covariates, X_S].
 
     Returns
     -------
@@ -114,13 +123,19 @@ def icp(
     data = validate_icp_data(X, y, environments, check_finite=False)
     p = data.X.shape[1]
     m = _check_max_set_size(max_set_size, p)
-    moments = EnvironmentMoments.from_arrays(data.X, data.y, data.codes, len(data.labels))
+    full = data.X
+    n_cov = 0
+    if covariates is not None:
+        cov = validate_covariates(covariates, len(data.y))
+        n_cov = cov.shape[1]
+        full = np.column_stack([data.X, cov])
+    moments = EnvironmentMoments.from_arrays(full, data.y, data.codes, len(data.labels))
     check_finite_moments(data, moments)
-    rows = (data.X, data.y, data.codes) if callable(test_spec) else None
+    rows = (full, data.y, data.codes) if callable(test_spec) else None
     return icp_from_moments(
         moments, data.feature_names, data.labels, alpha=alpha, test=test_spec,
         max_set_size=m, gof=gof_value, stop_if_empty=stop_if_empty, progress=progress,
-        rows=rows,
+        rows=rows, n_covariates=n_cov,
     )
 
 
@@ -141,11 +156,13 @@ def icp_from_moments(
     stop_if_empty: bool = False,
     progress: bool | None = None,
     rows: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    n_covariates: int = 0,
 ) -> ICPResult:
     """ICP from precomputed per-environment moments of ``[X, y]`` (e.g. streamed chunks).
 
-    ``rows`` (X, y, environment codes) is needed only for a callable ``test``.
-    See :func:`icp` for the other parameters.
+    With ``n_covariates = c``, the moments are of ``[X, C, y]`` and the c covariate columns
+    enter every fit without being searched over. ``rows`` (``[X, C]``, y, environment
+    codes) is needed only for a callable ``test``. See :func:`icp` for the rest.
     """
     alpha = check_alpha(alpha)
     test_spec = resolve_test(test)
@@ -167,14 +184,20 @@ def icp_from_moments(
             "set size"
         )
     n = int(sizes.sum())
-    if n - m - 1 < 1:
+    c = int(n_covariates)
+    if moments.per_environment[0].mean.shape[0] != p + c + 1:
         raise ValueError(
-            f"{n} rows cannot fit sets of {m} predictors plus an intercept; pass "
+            f"moments have {moments.per_environment[0].mean.shape[0] - 1} predictor columns "
+            f"but {p} feature names and {c} covariates were given"
+        )
+    if n - m - c - 1 < 1:
+        raise ValueError(
+            f"{n} rows cannot fit sets of {m} predictors, {c} covariates and an intercept; pass "
             f"max_set_size <= {max(n - 2, 0)}"
         )
     if test_spec == "exact":
         smallest_rest = int(n - sizes.max())
-        if smallest_rest - m - 1 < 1:
+        if smallest_rest - m - c - 1 < 1:
             raise ValueError(
                 f"the exact test fits each environment's complement ({smallest_rest} rows "
                 f"at least) with up to {m} predictors; pass max_set_size <= "
@@ -192,14 +215,16 @@ def icp_from_moments(
                leave=False)
     try:
         for s in range(m + 1):
-            for idx in combination_chunks(p, s, _chunk_size(s, K, p)):
-                pv, fit = _set_pvalues(engine, idx, test_spec, sizes, rows)
+            for idx in combination_chunks(p, s, _chunk_size(s + c, K, p + c)):
+                full_idx = _with_covariates(idx, p, c)
+                pv, fit = _set_pvalues(engine, full_idx, test_spec, sizes, rows)
                 idx_levels.append(idx)
                 pv_levels.append(pv)
                 keep = pv > alpha
                 if keep.any():
                     acc = idx[keep]
-                    accepted.add(acc, *engine.coefficients(acc, fit.select(keep)))
+                    coef, se, intercept = engine.coefficients(full_idx[keep], fit.select(keep))
+                    accepted.add(acc, coef[:, c:], se[:, c:], intercept)
                 bar.update(len(pv))
                 if stop_if_empty and accepted.intersection_is_empty():
                     complete = bool(sum(len(v) for v in pv_levels) == total)
@@ -212,6 +237,14 @@ def icp_from_moments(
     store = SetPValues(p, idx_levels, pv_levels)
     return _assemble(store, accepted, alpha, gof, test_name, m, complete, feature_names,
                      labels, sizes)
+
+
+def _with_covariates(idx: np.ndarray, p: int, c: int) -> np.ndarray:
+    """Prepend the covariate columns ``p..p+c-1`` to every set (fitted first)."""
+    if c == 0:
+        return idx
+    cov = np.broadcast_to(np.arange(p, p + c, dtype=idx.dtype), (len(idx), c))
+    return np.concatenate([cov, idx], axis=1)
 
 
 def _set_pvalues(engine: LinearEngine, idx: np.ndarray, test_spec, sizes: np.ndarray,
