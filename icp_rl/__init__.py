@@ -1,12 +1,15 @@
 """icp_rl: Invariant Causal Prediction and causal state abstractions for block MDPs.
 
 The top-level namespace holds the everyday entry points; see :mod:`icp_rl.causal` for the
-statistics and :mod:`icp_rl.rl` for reinforcement-learning adapters.
+statistics, :mod:`icp_rl.rl` for reinforcement-learning adapters and environments, and
+:mod:`icp_rl.abstractions` for state abstractions.
 """
 
+from .abstractions import CausalStateResult, select_causal_state
 from .causal import ICPResult, icp
 from .causal.estimator import ICP
 
 __version__ = "0.1.0"
 
-__all__ = ["icp", "ICP", "ICPResult", "__version__"]
+__all__ = ["icp", "ICP", "ICPResult", "select_causal_state", "CausalStateResult",
+           "__version__"]

@@ -163,6 +163,15 @@ class ICPResult:
     def __str__(self) -> str:
         return self.summary()
 
+    def plot(self, ax=None, path: str | None = None):
+        """Per-variable p-values and confidence intervals (needs matplotlib).
+
+        Returns the matplotlib Axes; with ``path`` the figure is also saved there.
+        """
+        from .plots import plot_icp_result
+
+        return plot_icp_result(self, ax=ax, path=path)
+
     def to_dict(self, include_set_pvalues: bool | None = None) -> dict[str, Any]:
         """A JSON-serialisable dictionary (non-finite numbers become "inf"/"-inf").
 

@@ -1,0 +1,115 @@
+"""The result of linear MISA: a causal state abstraction and the graph behind it."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import networkx as nx
+import numpy as np
+
+from ..causal.result import ICPResult
+
+__all__ = ["CausalStateResult", "REWARD"]
+
+#: Name of the reward node in the graph and in ``per_target``.
+REWARD = "reward"
+
+
+@dataclass(frozen=True)
+class CausalStateResult:
+    """Outcome of :func:`icp_rl.select_causal_state`.
+
+    Attributes
+    ----------
+    state_indices : tuple of int
+        Sorted indices of the selected state variables: the causal ancestors of the reward
+        found by iterated ICP. ``transform`` keeps these columns.
+    state_names : tuple of str
+    graph : networkx.DiGraph
+        Nodes: ``"reward"``, every state variable (attribute ``selected``) and, with
+        ``actions="candidate"``, the action variables. An edge ``u -> v`` means ICP found
+        ``u`` (at time t) among the causal parents of ``v`` (the reward at t or the state
+        variable at t+1); its attributes are the per-variable ``pvalue`` and the
+        confidence interval ``conf_int``.
+    per_target : mapping str -> ICPResult
+        The ICP run of each target: ``"reward"`` and the names of the state variables
+        whose next value was explained.
+    alpha, alpha_per_test : float
+        The overall level and the Bonferroni-adjusted level of each ICP call
+        (``alpha / state_dim``, the paper's bound).
+    """
+
+    state_indices: tuple[int, ...]
+    state_names: tuple[str, ...]
+    graph: nx.DiGraph
+    per_target: Mapping[str, ICPResult]
+    alpha: float
+    alpha_per_test: float
+    all_state_names: tuple[str, ...]
+    action_names: tuple[str, ...]
+    actions: str
+    environments: tuple
+    n_transitions: int
+    accounting: Mapping[str, int] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
+
+    def transform(self, observations: np.ndarray) -> np.ndarray:
+        """Keep the selected state variables: ``observations[:, state_indices]``."""
+        obs = np.asarray(observations)
+        if obs.ndim != 2 or obs.shape[1] != len(self.all_state_names):
+            raise ValueError(
+                f"observations must have shape (n, {len(self.all_state_names)}), got "
+                f"{obs.shape}"
+            )
+        return obs[:, list(self.state_indices)]
+
+    def summary(self) -> str:
+        """A readable account of the selection, target by target."""
+        lines = [
+            "Linear MISA: causal state abstraction (iterated invariant causal prediction)",
+            f"  transitions: {self.n_transitions}   environments: {list(self.environments)}",
+            f"  alpha: {self.alpha:g}   per ICP call: {self.alpha_per_test:.4g} "
+            f"(Bonferroni over {len(self.all_state_names)} state variables)   "
+            f"actions: {self.actions}",
+            f"  selected state: {', '.join(self.state_names) or '(none)'}",
+        ]
+        for target, res in self.per_target.items():
+            label = "reward" if target == REWARD else f"next {target}"
+            parents = ", ".join(res.causal_names) or "(none)"
+            flag = "   [model rejected]" if res.model_rejected else ""
+            lines.append(f"  {label:<16} <- {parents}{flag}")
+        lines.extend(f"  note: {n}" for n in self.notes)
+        return "\n".join(lines)
+
+    def __str__(self) -> str:
+        return self.summary()
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-serialisable dictionary."""
+        return {
+            "state_indices": list(self.state_indices),
+            "state_names": list(self.state_names),
+            "alpha": self.alpha,
+            "alpha_per_test": self.alpha_per_test,
+            "actions": self.actions,
+            "environments": [e if isinstance(e, (int, float, str, bool)) else str(e)
+                             for e in self.environments],
+            "n_transitions": self.n_transitions,
+            "edges": [{"source": u, "target": v, "pvalue": float(a["pvalue"])}
+                      for u, v, a in self.graph.edges(data=True)],
+            "per_target": {k: r.to_dict(include_set_pvalues=False)
+                           for k, r in self.per_target.items()},
+            "accounting": {k: int(v) for k, v in self.accounting.items()},
+            "notes": list(self.notes),
+        }
+
+    def plot(self, ax=None, path: str | None = None):
+        """Draw the causal graph with the selected state highlighted (needs matplotlib).
+
+        Returns the matplotlib Axes; with ``path`` the figure is also saved there.
+        """
+        from ..plotting import plot_causal_graph
+
+        return plot_causal_graph(self.graph, ax=ax, path=path)
