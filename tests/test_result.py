@@ -51,7 +51,18 @@ def test_stop_if_empty_stops_once_the_estimate_is_empty():
     assert early.causal_set == full.causal_set == frozenset()
     assert early.n_sets_tested < full.n_sets_tested
     assert not early.complete and full.complete
-    assert any("stopped early" in note for note in early.notes)
+    assert any("stop_if_empty" in note for note in early.notes)
+
+
+def test_stop_if_empty_finds_the_same_estimate():
+    from icp_rl.demo import example_data
+
+    for seed in range(5):
+        X, y, env = example_data(300, seed=seed)
+        full = icp_rl.icp(X, y, env)
+        fast = icp_rl.icp(X, y, env, stop_if_empty=True)
+        assert fast.causal_set == full.causal_set
+        assert fast.n_sets_tested <= full.n_sets_tested
 
 
 def test_progress_bar_goes_to_stderr_and_can_be_silenced(capsys):

@@ -11,6 +11,7 @@ from scipy import stats
 from tqdm.auto import tqdm
 
 from ._engine import EXACT_FIT_TOLERANCE, LinearEngine, PooledFit
+from ._restrict import expand_result, resolve_candidates, restrict_moments
 from ._subsets import SetList, SetPValues, combination_chunks, count_subsets
 from ._validation import (
     check_alpha,
@@ -25,6 +26,7 @@ from .invariance_tests import (
     resolve_test,
 )
 from .moments import EnvironmentMoments
+from .preselection import PRESELECTION_METHODS, preselect
 from .result import EnvironmentSummary, ICPResult, SetCoefficients
 
 __all__ = ["icp", "icp_from_moments", "MAX_EXHAUSTIVE_SETS"]
@@ -60,6 +62,10 @@ def icp(
     stop_if_empty: bool = False,
     progress: bool | None = None,
     covariates: object = None,
+    candidates: object = None,
+    preselection: str | None = None,
+    max_preselected: int = 8,
+    seed: int = 0,
 ) -> ICPResult:
     """Invariant causal prediction of ``y`` from the columns of ``X``.
 
@@ -92,13 +98,24 @@ def icp(
         The model is rejected when the best set's p-value is <= ``gof``; default
         ``max(0.01, alpha)``.
     stop_if_empty : bool, default False
-        Stop as soon as the intersection of the accepted sets is empty (the estimate is
-        then known to be empty; p-values and intervals are partial).
+        Search only for the estimate: skip supersets of the current intersection of the
+        accepted sets (accepting them cannot change it) and stop as soon as the
+        intersection is empty. The estimate is exact; set p-values, per-variable p-values
+        and intervals are then partial (``result.complete`` is False).
     progress : bool, optional
         Show a progress bar (tqdm, on stderr); default: only for large searches.
     covariates : array-like of shape (n, c), optional
         Columns included in every regression but never selected (for example the actions
         of a transition): each set S is tested as the model of y on [1, covariates, X_S].
+    candidates : sequence of names or 0-based indices, optional
+        Restrict the search to these columns (the others get p-value 1).
+    preselection : {None, "lasso", "stability", "boosting"}, default None
+        When there are more than ``max_preselected`` candidates, choose that many first
+        (R's methods, see :mod:`icp_rl.causal.preselection`), then test every subset of
+        them up to ``max_set_size``. ``result.preselected`` says which were chosen.
+    max_preselected : int, default 8
+    seed : int, default 0
+        Seed of the stability preselection's half-samples.
 
     Returns
     -------
@@ -131,12 +148,40 @@ def icp(
         full = np.column_stack([data.X, cov])
     moments = EnvironmentMoments.from_arrays(full, data.y, data.codes, len(data.labels))
     check_finite_moments(data, moments)
+    chosen = resolve_candidates(candidates, data.feature_names)
+    note = None
+    if preselection is not None and len(chosen) > max_preselected:
+        if isinstance(max_preselected, bool) or not isinstance(max_preselected, Integral) \
+                or max_preselected < 1:
+            raise ValueError(f"max_preselected must be a positive integer, got "
+                             f"{max_preselected!r}")
+        pooled = restrict_moments(moments, chosen).pooled()
+        gram, cross = pooled.comoment[:-1, :-1], pooled.comoment[:-1, -1]
+        rows_xy = (data.X[:, chosen], data.y) if preselection == "stability" else None
+        picked = preselect(preselection, gram, cross, pooled.n, int(max_preselected),
+                           rows=rows_xy, seed=seed)
+        chosen = [chosen[j] for j in picked]
+        note = (f"{preselection} preselection kept {len(chosen)} of "
+                f"{len(resolve_candidates(candidates, data.feature_names))} candidates")
+    elif preselection is not None and preselection not in PRESELECTION_METHODS:
+        raise ValueError(f"unknown preselection {preselection!r}; valid: "
+                         f"{list(PRESELECTION_METHODS)} or None")
+    restricted = len(chosen) < p
+    if restricted:
+        keep = chosen + list(range(p, p + n_cov))
+        moments = restrict_moments(moments, keep)
+        full = full[:, keep]
+        m = min(m, len(chosen)) if max_set_size is not None else len(chosen)
     rows = (full, data.y, data.codes) if callable(test_spec) else None
-    return icp_from_moments(
-        moments, data.feature_names, data.labels, alpha=alpha, test=test_spec,
+    names = tuple(data.feature_names[j] for j in chosen)
+    result = icp_from_moments(
+        moments, names, data.labels, alpha=alpha, test=test_spec,
         max_set_size=m, gof=gof_value, stop_if_empty=stop_if_empty, progress=progress,
         rows=rows, n_covariates=n_cov,
     )
+    if not restricted:
+        return result
+    return expand_result(result, chosen, data.feature_names, tuple(chosen), note)
 
 
 def _chunk_size(s: int, K: int, p: int) -> int:
@@ -181,7 +226,7 @@ def icp_from_moments(
         raise ValueError(
             f"an exhaustive search over {p} predictors would test {total:,} sets (more than "
             f"{MAX_EXHAUSTIVE_SETS:,}); pass max_set_size (e.g. max_set_size=4) to limit the "
-            "set size"
+            "set size, or preselection='lasso' to choose candidates first"
         )
     n = int(sizes.sum())
     c = int(n_covariates)
@@ -211,11 +256,25 @@ def icp_from_moments(
     pv_levels: list[np.ndarray] = []
     accepted = _Accepted(p, alpha)
     complete = True
+    skipped = 0
     bar = tqdm(total=total, disable=not show, unit="sets", desc="ICP", file=sys.stderr,
                leave=False)
     try:
         for s in range(m + 1):
             for idx in combination_chunks(p, s, _chunk_size(s + c, K, p + c)):
+                if stop_if_empty and len(accepted) and s:
+                    # Accepting a superset of the current intersection cannot change the
+                    # estimate: skip those sets.
+                    required = np.flatnonzero(accepted.intersection)
+                    member = np.zeros((len(idx), p), dtype=bool)
+                    np.put_along_axis(member, idx.astype(np.intp), True, axis=1)
+                    superset = member[:, required].all(axis=1)
+                    if superset.any():
+                        skipped += int(superset.sum())
+                        bar.update(int(superset.sum()))
+                        idx = idx[~superset]
+                        if not len(idx):
+                            continue
                 full_idx = _with_covariates(idx, p, c)
                 pv, fit = _set_pvalues(engine, full_idx, test_spec, sizes, rows)
                 idx_levels.append(idx)
@@ -234,6 +293,8 @@ def icp_from_moments(
             break
     finally:
         bar.close()
+    if skipped:
+        complete = False
     store = SetPValues(p, idx_levels, pv_levels)
     return _assemble(store, accepted, alpha, gof, test_name, m, complete, feature_names,
                      labels, sizes)
@@ -354,8 +415,9 @@ def _assemble(store, accepted: _Accepted, alpha, gof, test_name, m, complete, fe
         pvalues = store.max_excluding()
         conf_int, maximin = accepted.intervals()
     if not complete:
-        notes.append("stopped early (stop_if_empty): the estimate is empty; p-values, "
-                     "accepted sets and intervals cover only the sets tested")
+        notes.append("stop_if_empty: supersets of the running estimate were skipped or the "
+                     "search stopped once the estimate was empty; p-values, accepted sets "
+                     "and intervals cover only the sets tested")
     return ICPResult(
         causal_set=causal,
         accepted_sets=coefficients.sets,

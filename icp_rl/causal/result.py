@@ -89,6 +89,12 @@ class ICPResult:
         True when even the best set has p-value <= gof: no set fits invariantly.
     best_pvalue : float
         The largest p-value over all tested sets.
+    preselected : tuple of int or None
+        The candidate columns the search was restricted to (by ``candidates=`` or a
+        preselection), or None when every column was a candidate. Columns outside it have
+        p-value 1 and interval [0, 0].
+    complete : bool
+        False when ``stop_if_empty`` ended the search early (quantities are then partial).
     """
 
     causal_set: frozenset
@@ -108,6 +114,7 @@ class ICPResult:
     max_set_size: int
     complete: bool = True
     notes: tuple[str, ...] = field(default=())
+    preselected: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
         _frozen(self.pvalues)
@@ -145,8 +152,11 @@ class ICPResult:
             )
         est = ", ".join(self.causal_names) or "(empty)"
         head.append(f"  estimated causal predictors: {est}")
+        if self.preselected is not None:
+            head.append("  candidates searched: " + (", ".join(
+                self.feature_names[j] for j in self.preselected) or "(none)"))
         if not self.complete:
-            head.append("  note: the search stopped early; p-values and intervals are partial")
+            head.append("  note: stop_if_empty skipped sets; p-values and intervals are partial")
         width = max(8, *(len(n) for n in self.feature_names))
         lines = [f"  {'variable':<{width}}  {'p-value':>10}  {'lower':>11}  {'upper':>11}"
                  f"  {'maximin':>11}"]
@@ -211,6 +221,7 @@ class ICPResult:
                                for j in sorted(s)}}
                 for i, s in enumerate(self.coefficients.sets)],
             "n_sets_tested": self.n_sets_tested,
+            "preselected": None if self.preselected is None else list(self.preselected),
             "notes": list(self.notes),
         }
         if include_set_pvalues:

@@ -1,0 +1,11 @@
+"""Skip doctest collection of optional submodules whose extra is not installed."""
+
+from __future__ import annotations
+
+import importlib.util
+
+collect_ignore: list[str] = []
+if importlib.util.find_spec("gymnasium") is None:
+    collect_ignore.append("icp_rl/rl/envs")
+if importlib.util.find_spec("torch") is None:
+    collect_ignore.append("icp_rl/abstractions/neural")
