@@ -1,0 +1,34 @@
+"""Block-MDP environment families (requires the optional ``gymnasium`` dependency).
+
+* :mod:`~icp_rl.rl.envs.linear`: linear-Gaussian MDPs with soft and hard interventions, and the
+  preset of the paper's linear experiment.
+* :mod:`~icp_rl.rl.envs.wrappers`: spurious, environment-specific observation dimensions.
+* :mod:`~icp_rl.rl.envs.families`: classic-control environments that differ in a physical
+  parameter.
+"""
+
+from .families import cartpole_family, mountain_car_family, pendulum_family
+from .linear import (
+    PAPER_TRAIN_NOISE_MULTIPLIERS,
+    LinearBlockMDP,
+    LinearBlockMDPConfig,
+    paper_linear_config,
+    paper_linear_family,
+    paper_linear_test_env,
+    transition_matrix_from_edges,
+)
+from .wrappers import SpuriousCorrelationWrapper
+
+__all__ = [
+    "PAPER_TRAIN_NOISE_MULTIPLIERS",
+    "LinearBlockMDP",
+    "LinearBlockMDPConfig",
+    "SpuriousCorrelationWrapper",
+    "cartpole_family",
+    "mountain_car_family",
+    "paper_linear_config",
+    "paper_linear_family",
+    "paper_linear_test_env",
+    "pendulum_family",
+    "transition_matrix_from_edges",
+]
