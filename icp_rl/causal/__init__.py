@@ -1,12 +1,17 @@
 """Statistics: invariant causal prediction, invariance tests, sufficient statistics."""
 
+from .hidden_icp import HiddenICPResult, hidden_icp
 from .linear_icp import icp, icp_from_moments
+from .logistic_icp import classification_icp
 from .moments import EnvironmentMoments, Moments
 from .result import EnvironmentSummary, ICPResult, SetCoefficients
 
 __all__ = [
     "icp",
     "icp_from_moments",
+    "classification_icp",
+    "hidden_icp",
+    "HiddenICPResult",
     "ICPResult",
     "SetCoefficients",
     "EnvironmentSummary",

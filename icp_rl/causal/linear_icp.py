@@ -7,6 +7,7 @@ from collections.abc import Callable, Sequence
 from numbers import Integral
 
 import numpy as np
+import pandas as pd
 from scipy import stats
 from tqdm.auto import tqdm
 
@@ -66,6 +67,7 @@ def icp(
     preselection: str | None = None,
     max_preselected: int = 8,
     seed: int = 0,
+    family: str = "auto",
 ) -> ICPResult:
     """Invariant causal prediction of ``y`` from the columns of ``X``.
 
@@ -115,7 +117,12 @@ def icp(
         them up to ``max_set_size``. ``result.preselected`` says which were chosen.
     max_preselected : int, default 8
     seed : int, default 0
-        Seed of the stability preselection's half-samples.
+        Seed of the stability preselection's half-samples (and of the bootstrap test of
+        binary targets).
+    family : {"auto", "gaussian", "binomial"}, default "auto"
+        ``"auto"`` (R's rule): a y with exactly two distinct values is a binary target and
+        goes to :func:`icp_rl.causal.classification_icp` (logistic regression; tests
+        ``"approximate"`` or ``"bootstrap"``); otherwise linear regression.
 
     Returns
     -------
@@ -135,6 +142,18 @@ def icp(
     ('X1',)
     """
     alpha = check_alpha(alpha)
+    if family not in ("auto", "gaussian", "binomial"):
+        raise ValueError(f"family must be 'auto', 'gaussian' or 'binomial', got {family!r}")
+    if family == "binomial" or (family == "auto" and _is_binary(y)):
+        if covariates is not None or candidates is not None or preselection is not None:
+            raise ValueError("covariates, candidates and preselection are not supported for "
+                             "binary targets yet; pass family='gaussian' for a linear "
+                             "probability model")
+        from .logistic_icp import classification_icp
+
+        return classification_icp(X, y, environments, alpha=alpha, test=test,
+                                  max_set_size=max_set_size, gof=gof,
+                                  stop_if_empty=stop_if_empty, progress=progress, seed=seed)
     test_spec = resolve_test(test)
     gof_value = max(0.01, alpha) if gof is None else check_alpha(gof, "gof")
     data = validate_icp_data(X, y, environments, check_finite=False)
@@ -182,6 +201,14 @@ def icp(
     if not restricted:
         return result
     return expand_result(result, chosen, data.feature_names, tuple(chosen), note)
+
+
+def _is_binary(y: object) -> bool:
+    try:
+        values = pd.unique(pd.Series(np.asarray(y).ravel()).dropna())
+    except (TypeError, ValueError):
+        return False
+    return len(values) == 2
 
 
 def _chunk_size(s: int, K: int, p: int) -> int:

@@ -146,7 +146,7 @@ class ICPResult:
         ]
         if self.model_rejected:
             head.append(
-                f"  MODEL REJECTED: no set has p-value > gof = {self.gof:g}; the linear "
+                f"  MODEL REJECTED: no set has p-value > gof = {self.gof:g}; the "
                 "invariance model does not fit (hidden variables, nonlinearity or an "
                 "intervention on the target?)"
             )

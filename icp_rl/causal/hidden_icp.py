@@ -1,0 +1,247 @@
+"""Invariant causal prediction under hidden variables: R's ``hiddenICP``.
+
+Under shift interventions that act on the predictors but not on the target or on the hidden
+variables, the difference between environments of the second moments satisfies
+``E_in[x y] - E_out[x y] = (E_in[x x'] - E_out[x x']) beta`` even when hidden variables
+confound x and y, so ``beta`` is identified from moment differences alone (Rothenhaeusler,
+Buehlmann & Meinshausen; Peters, Buehlmann & Meinshausen 2016, section 5).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy import special, stats
+
+from ._validation import check_alpha, validate_icp_data
+from .result import EnvironmentSummary
+
+__all__ = ["hidden_icp", "HiddenICPResult"]
+
+
+def _json_float(x: float) -> float | str:
+    x = float(x)
+    if math.isfinite(x):
+        return x
+    return "nan" if math.isnan(x) else ("inf" if x > 0 else "-inf")
+
+
+@dataclass(frozen=True)
+class HiddenICPResult:
+    """Outcome of :func:`hidden_icp`.
+
+    Attributes
+    ----------
+    pvalues : ndarray of shape (p,)
+        p-value for "variable j has a non-zero causal effect" (Bonferroni over the
+        environment comparisons).
+    conf_int : ndarray of shape (p, 2)
+        ``[lower, upper]``: the intersection over the environment comparisons of
+        ``betahat +- qnorm(1 - alpha / (2K)) sigma``; when these intervals do not overlap
+        the pair of bounds is sorted (as R does), so the interval runs between them.
+    maximin : ndarray of shape (p,)
+        ``sign(beta) max(0, |beta| - half-width)``, the largest in absolute value over the
+        comparisons.
+    betahat : ndarray of shape (p,)
+        The moment-difference estimate, averaged over the comparisons.
+    feature_names : tuple of str
+    alpha : float
+    environments : EnvironmentSummary
+    intercept : bool
+        Whether a constant column was included in the moments (and then dropped).
+    """
+
+    pvalues: np.ndarray
+    conf_int: np.ndarray
+    maximin: np.ndarray
+    betahat: np.ndarray
+    feature_names: tuple[str, ...]
+    alpha: float
+    environments: EnvironmentSummary
+    intercept: bool = False
+
+    def __post_init__(self) -> None:
+        for a in (self.pvalues, self.conf_int, self.maximin, self.betahat):
+            a.setflags(write=False)
+
+    @property
+    def causal_set(self) -> frozenset:
+        """Variables (0-based column indices) whose p-value is at most ``alpha``.
+
+        R's ``hiddenICP`` reports no set; this is the set of variables with a significant
+        effect at level alpha (the intervals of these variables exclude 0 up to the
+        difference between the t and normal quantiles).
+        """
+        return frozenset(int(j) for j in np.flatnonzero(self.pvalues <= self.alpha))
+
+    @property
+    def causal_names(self) -> tuple[str, ...]:
+        """Names of the variables in :attr:`causal_set`, in column order."""
+        return tuple(self.feature_names[j] for j in sorted(self.causal_set))
+
+    def summary(self) -> str:
+        """A readable table of the per-variable results."""
+        envs = ", ".join(f"{lab!r} (n={m})" for lab, m in
+                         zip(self.environments.labels, self.environments.sizes))
+        head = ["Invariant Causal Prediction under hidden variables (hiddenICP)",
+                f"  alpha: {self.alpha:g}   environments: {envs}",
+                f"  variables with p-value <= alpha: {', '.join(self.causal_names) or '(none)'}"]
+        width = max(8, *(len(n) for n in self.feature_names))
+        lines = [f"  {'variable':<{width}}  {'p-value':>10}  {'betahat':>11}  {'lower':>11}"
+                 f"  {'upper':>11}  {'maximin':>11}"]
+        for j, name in enumerate(self.feature_names):
+            vals = (self.betahat[j], *self.conf_int[j], self.maximin[j])
+            cells = "  ".join(f"{v:>11.4g}" for v in vals)
+            star = " *" if j in self.causal_set else ""
+            lines.append(f"  {name:<{width}}  {self.pvalues[j]:>10.4g}  {cells}{star}")
+        return "\n".join(head + lines)
+
+    def __str__(self) -> str:
+        return self.summary()
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-serialisable dictionary (non-finite numbers become "inf"/"-inf"/"nan")."""
+        names = self.feature_names
+        return {
+            "method": "hiddenICP",
+            "alpha": self.alpha,
+            "intercept": bool(self.intercept),
+            "feature_names": list(names),
+            "environments": [{"label": lab if isinstance(lab, (int, float, str, bool))
+                              else str(lab), "n": int(m)}
+                             for lab, m in zip(self.environments.labels,
+                                               self.environments.sizes)],
+            "causal_set": sorted(self.causal_set),
+            "causal_names": list(self.causal_names),
+            "pvalues": {n: _json_float(v) for n, v in zip(names, self.pvalues)},
+            "conf_int": {n: [_json_float(lo), _json_float(hi)]
+                         for n, (lo, hi) in zip(names, self.conf_int)},
+            "maximin": {n: _json_float(v) for n, v in zip(names, self.maximin)},
+            "betahat": {n: _json_float(v) for n, v in zip(names, self.betahat)},
+        }
+
+
+def _rcond(A: np.ndarray) -> float:
+    """Reciprocal 1-norm condition number (0 for a singular matrix), as R's ``solve`` checks."""
+    try:
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            c = float(np.linalg.cond(A, 1))
+    except np.linalg.LinAlgError:
+        return 0.0
+    return 0.0 if not np.isfinite(c) or c <= 0 else 1.0 / c
+
+
+def hidden_icp(
+    X: object,
+    y: object,
+    environments: object,
+    *,
+    alpha: float = 0.1,
+    intercept: bool = False,
+) -> HiddenICPResult:
+    """Causal effects under hidden confounding from shift interventions (R's ``hiddenICP``).
+
+    For each environment k against the rest (once, for the first environment, when there
+    are 2): ``DS = X_in'X_in / n_in - X_out'X_out / n_out``, ``Drho = X_in'y_in / n_in -
+    X_out'y_out / n_out``, ``beta = DS^-1 Drho``; the rows' influence
+    ``Z_i = DS^-1 x_i (y_i - x_i'beta)`` gives ``sigma = sqrt(diag(cov(Z_in) / n_in +
+    cov(Z_out) / n_out))``. With ``K`` environments, ``p_j = min_k min(1, 2K (1 -
+    pt(|beta_j| / sigma_j, n - 1)))`` and the interval is the intersection of ``beta +-
+    qnorm(1 - alpha / (2K)) sigma`` over the comparisons. The moments are not centred:
+    mean shifts count as interventions.
+
+    Parameters
+    ----------
+    X : array-like or DataFrame of shape (n, p)
+        Numeric predictors, ``n > p``.
+    y : array-like of shape (n,)
+        Numeric response.
+    environments : array-like of shape (n,)
+        One label per row; at least 2 environments of at least 3 rows each, ordered by
+        first appearance.
+    alpha : float, default 0.1
+        Level of the intervals and of :attr:`HiddenICPResult.causal_set`.
+    intercept : bool, default False
+        Add a constant column to X (its results are dropped).
+
+    Returns
+    -------
+    HiddenICPResult
+
+    Raises
+    ------
+    ValueError
+        On invalid input, ``n <= p``, or a singular moment difference ``DS`` (the
+        environments do not shift every direction of X).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> env = np.repeat([0, 1, 2], 1000)
+    >>> h = rng.normal(size=3000)                       # hidden confounder
+    >>> x = h + rng.normal(size=3000) * (1 + env)       # noise intervention on x
+    >>> y = 0.5 * x + 2 * h + rng.normal(size=3000)
+    >>> res = hidden_icp(x.reshape(-1, 1), y, env)
+    >>> bool(res.conf_int[0, 0] < 0.5 < res.conf_int[0, 1]), res.causal_names
+    (True, ('X1',))
+    """
+    alpha = check_alpha(alpha)
+    data = validate_icp_data(X, y, environments)
+    Xa, ya = data.X, data.y
+    n, p = Xa.shape
+    if n <= p:
+        raise ValueError(f"hidden_icp needs more rows than predictors, got n={n} and p={p}")
+    if intercept:
+        Xa = np.column_stack([np.ones(n), Xa])
+    q = Xa.shape[1]
+    K = len(data.labels)
+    comparisons = K if K > 2 else 1
+    z = stats.norm.ppf(max(0.5, 1.0 - alpha / (2.0 * K)))
+    pvalues = np.ones(q)
+    lower = np.full(q, -np.inf)
+    upper = np.full(q, np.inf)
+    maximin = np.zeros(q)
+    beta_sum = np.zeros(q)
+    for k in range(comparisons):
+        inside = data.codes == k
+        Xi, Xo, yi, yo = Xa[inside], Xa[~inside], ya[inside], ya[~inside]
+        ni, no = len(yi), len(yo)
+        DS = Xi.T @ Xi / ni - Xo.T @ Xo / no
+        Drho = Xi.T @ yi / ni - Xo.T @ yo / no
+        if not np.all(np.isfinite(DS)) or _rcond(DS) < np.finfo(float).eps:
+            raise ValueError(
+                f"the second-moment difference between environment {data.labels[k]!r} and the "
+                "rest is singular: the environments do not shift every direction of X (drop "
+                "collinear or unshifted columns)"
+            )
+        DSI = np.linalg.inv(DS)
+        beta = np.linalg.solve(DS, Drho)
+        beta_sum += beta
+        Z = (Xa @ DSI.T) * (ya - Xa @ beta)[:, None]
+        var = (np.var(Z[inside], axis=0, ddof=1) / ni
+               + np.var(Z[~inside], axis=0, ddof=1) / no)
+        sigma = np.sqrt(var)
+        t = np.abs(beta) / np.maximum(1e-10, sigma)
+        pvalues = np.minimum(pvalues, 2.0 * K * special.stdtr(n - 1.0, -t))
+        half = z * sigma
+        candidate = np.sign(beta) * np.maximum(0.0, np.abs(beta) - half)
+        maximin = candidate if k == 0 else np.where(np.abs(candidate) > np.abs(maximin),
+                                                    candidate, maximin)
+        lower = np.maximum(lower, beta - half)
+        upper = np.minimum(upper, beta + half)
+    conf = np.sort(np.column_stack([lower, upper]), axis=1)
+    keep = slice(1, None) if intercept else slice(None)
+    return HiddenICPResult(
+        pvalues=np.ascontiguousarray(pvalues[keep]),
+        conf_int=np.ascontiguousarray(conf[keep]),
+        maximin=np.ascontiguousarray(maximin[keep]) + 0.0,
+        betahat=np.ascontiguousarray((beta_sum / comparisons)[keep]),
+        feature_names=data.feature_names,
+        alpha=alpha,
+        environments=EnvironmentSummary(tuple(data.labels), tuple(int(v) for v in data.sizes)),
+        intercept=bool(intercept),
+    )
