@@ -1,5 +1,33 @@
-"""Reinforcement-learning adapters: replay buffers and logged datasets to transition tables."""
+"""Reinforcement-learning adapters: replay buffers and logged datasets to transition tables.
 
+Environments live in :mod:`icp_rl.rl.envs` (needs the ``rl`` extra, gymnasium).
+"""
+
+from .adapters import (
+    SUPPORTED_SOURCES,
+    as_transition_table,
+    collect_transitions,
+    from_arrays,
+    from_d4rl,
+    from_dataframe,
+    from_minari,
+    from_sb3_replay_buffer,
+    from_tianshou,
+    from_torchrl,
+)
 from .transitions import TransitionTable, one_hot_actions
 
-__all__ = ["TransitionTable", "one_hot_actions"]
+__all__ = [
+    "TransitionTable",
+    "one_hot_actions",
+    "as_transition_table",
+    "SUPPORTED_SOURCES",
+    "collect_transitions",
+    "from_arrays",
+    "from_d4rl",
+    "from_dataframe",
+    "from_minari",
+    "from_sb3_replay_buffer",
+    "from_tianshou",
+    "from_torchrl",
+]

@@ -1,0 +1,113 @@
+"""One entry point that recognises the supported sources by duck typing."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pandas as pd
+
+from ..transitions import TransitionTable
+from .arrays import from_d4rl
+from .dataframe import from_dataframe
+from .gym_collect import collect_transitions, is_gym_env
+from .minari_data import from_minari, is_minari_source
+from .sb3_buffer import from_sb3_replay_buffer, is_sb3_buffer
+from .tianshou_buffer import from_tianshou, is_tianshou_buffer
+from .torchrl_data import from_torchrl, is_torchrl_buffer, is_torchrl_data
+
+__all__ = ["SUPPORTED_SOURCES", "as_transition_table"]
+
+SUPPORTED_SOURCES = (
+    "TransitionTable (returned as is)",
+    "pandas DataFrame (with state_columns=, action_columns=, reward_column=, ...)",
+    "Stable-Baselines3 ReplayBuffer (observations, actions, rewards, dones, pos, full)",
+    "Tianshou ReplayBuffer / VectorReplayBuffer (obs, act, rew, _index, len())",
+    "TorchRL TensorDict or mapping (observation, ('next', 'observation'), ...) or replay "
+    "buffer (_storage, _writer)",
+    "D4RL-style mapping of arrays (observations, actions, rewards, [next_observations, "
+    "terminals, timeouts])",
+    "Minari dataset (iterate_episodes), EpisodeData, or a list of EpisodeData",
+    "gymnasium Env / VectorEnv (with n_steps=, seed=, optional policy=)",
+)
+
+
+def _has_d4rl_keys(obj: Any) -> bool:
+    if not (hasattr(obj, "keys") and hasattr(obj, "__getitem__")):
+        return False
+    try:
+        return "observations" in set(obj.keys())
+    except TypeError:
+        return False
+
+
+def as_transition_table(source: Any, *, environment: Any = None, **kw: Any) -> TransitionTable:
+    """Convert any supported source to a :class:`~icp_rl.rl.TransitionTable`.
+
+    The source is recognised by duck typing, in this order: a ``TransitionTable`` (returned
+    unchanged; no other argument allowed), a pandas ``DataFrame``
+    (:func:`~icp_rl.rl.adapters.from_dataframe`), a Stable-Baselines3 replay buffer
+    (:func:`~icp_rl.rl.adapters.from_sb3_replay_buffer`), a Tianshou replay buffer
+    (:func:`~icp_rl.rl.adapters.from_tianshou`), TorchRL data or buffer
+    (:func:`~icp_rl.rl.adapters.from_torchrl`), a D4RL-style mapping
+    (:func:`~icp_rl.rl.adapters.from_d4rl`), Minari data
+    (:func:`~icp_rl.rl.adapters.from_minari`), and a gymnasium environment
+    (:func:`~icp_rl.rl.adapters.collect_transitions`, needs ``n_steps`` and ``seed``).
+
+    Parameters
+    ----------
+    source : object
+    environment : label, optional
+        Required for every source but a ``TransitionTable`` (and a DataFrame read with
+        ``environment_column``).
+    **kw
+        Passed on to the adapter.
+
+    Returns
+    -------
+    TransitionTable
+
+    Raises
+    ------
+    TypeError
+        For an unrecognised source (the message lists the supported kinds), or a missing
+        ``environment``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> data = {"observations": np.zeros((3, 2)), "actions": np.zeros((3, 1)),
+    ...         "rewards": np.ones(3), "next_observations": np.ones((3, 2))}
+    >>> as_transition_table(data, environment="train")
+    TransitionTable(3 transitions, state_dim=2, action_dim=1, environments=['train'])
+    """
+    if isinstance(source, TransitionTable):
+        if environment is not None or kw:
+            raise TypeError("source is already a TransitionTable; environment and other "
+                            "options do not apply to it")
+        return source
+    if isinstance(source, pd.DataFrame):
+        return from_dataframe(source, environment=environment, **kw)
+    if environment is None:
+        raise TypeError("environment is required: the label of the environment the data "
+                        "came from (e.g. environment='train')")
+    if is_sb3_buffer(source):
+        return from_sb3_replay_buffer(source, environment=environment, **kw)
+    if is_tianshou_buffer(source):
+        return from_tianshou(source, environment=environment, **kw)
+    if is_torchrl_buffer(source) or is_torchrl_data(source):
+        return from_torchrl(source, environment=environment, **kw)
+    if _has_d4rl_keys(source):
+        return from_d4rl(source, environment=environment, **kw)
+    if is_minari_source(source):
+        return from_minari(source, environment=environment, **kw)
+    if is_gym_env(source):
+        missing = [k for k in ("n_steps", "seed") if k not in kw]
+        if missing:
+            raise TypeError(f"a gymnasium environment is collected from: pass {missing} "
+                            "(and optionally policy=)")
+        policy = kw.pop("policy", None)
+        n_steps = kw.pop("n_steps")
+        return collect_transitions(source, policy, n_steps, environment=environment, **kw)
+    kinds = "\n  - ".join(SUPPORTED_SOURCES)
+    raise TypeError(f"cannot make transitions from a {type(source).__name__}; supported "
+                    f"sources:\n  - {kinds}")
