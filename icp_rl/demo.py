@@ -1,17 +1,21 @@
-"""``make demo``: invariant causal prediction on a built-in example.
+"""``make demo``: the paper's linear experiment at a small size, end to end.
 
-Three environments of a small linear structural causal model over five predictors: the
-response Y has causes X1 and X2; X3 and X4 are effects of Y; X5 is unrelated noise.
-Environments shift X1 and X4 and scale the noise of X2. ICP should find {X1, X2}
-(with probability at least 1 - alpha it finds no variable outside it).
+Collects transitions in three training environments of the linear block MDP, selects the
+causal state with linear MISA (``icp_rl.select_causal_state``), fits least-squares models
+on phi(x) and on all of x, and measures their errors in test environments with x3 := v far
+outside the training range. Prints the selected state and the error table and saves the
+plot and a JSON record under ``--out`` (default ``demo_output/``).
 
-Run ``python -m icp_rl.demo --help`` for options.
+``python -m icp_rl.demo --icp`` runs plain ICP on a built-in three-environment example
+instead. ``--help`` lists the options.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import time
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -21,7 +25,10 @@ from .causal import icp
 
 def example_data(n_per_environment: int = 500, seed: int = 0) -> tuple[pd.DataFrame,
                                                                       np.ndarray, np.ndarray]:
-    """The demo dataset: returns (X, y, environments)."""
+    """A small ICP dataset: Y has causes X1, X2; X3, X4 are effects; X5 is noise.
+
+    Environments shift X1 and X4 and scale the noise of X2. Returns (X, y, environments).
+    """
     rng = np.random.default_rng(seed)
     frames, ys, envs = [], [], []
     for e, (shift1, scale2, shift4) in enumerate([(0.0, 1.0, 0.0), (1.5, 1.0, 0.0),
@@ -39,22 +46,64 @@ def example_data(n_per_environment: int = 500, seed: int = 0) -> tuple[pd.DataFr
     return pd.concat(frames, ignore_index=True), np.concatenate(ys), np.concatenate(envs)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--alpha", type=float, default=0.05)
-    parser.add_argument("--n", type=int, default=500, help="rows per environment")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--json", metavar="OUT", help="also save the result as JSON")
-    args = parser.parse_args(argv)
-    X, y, env = example_data(args.n, args.seed)
-    result = icp(X, y, env, alpha=args.alpha)
+def run_icp_example(alpha: float, n: int, seed: int, json_path: str | None) -> int:
+    X, y, env = example_data(n, seed)
+    result = icp(X, y, env, alpha=alpha)
     print(result.summary())
     print("\ntrue causal parents of Y: X1, X2")
-    if args.json:
-        with open(args.json, "w") as fh:
+    if json_path:
+        with open(json_path, "w") as fh:
             json.dump(result.to_dict(), fh, indent=2)
-        print(f"saved {args.json}")
+        print(f"saved {json_path}")
     return 0
+
+
+def run_linear_demo(out: str, seeds: int, quiet: bool) -> int:
+    from .experiments.linear_misa import (
+        LinearExperimentConfig,
+        format_report,
+        run_linear_experiment,
+    )
+
+    config = LinearExperimentConfig.demo()
+    if seeds:
+        config = LinearExperimentConfig(**{**config.__dict__, "n_seeds": seeds})
+    start = time.perf_counter()
+    result = run_linear_experiment(config, progress=not quiet)
+    seconds = time.perf_counter() - start
+    outdir = Path(out)
+    outdir.mkdir(parents=True, exist_ok=True)
+    plot_path = outdir / "linear_misa.png"
+    try:
+        result.plot(str(plot_path))
+    except ImportError as exc:
+        print(f"(no plot: {exc})")
+        plot_path = None
+    result.save(str(outdir / "linear_misa.json"))
+    print("Linear MISA on the paper's linear block MDP (x1' = x1 + e1, x2' = x1 + e2, "
+          "x3' = x3 + e3, r = x2)")
+    print(format_report(result, seconds=seconds))
+    print(f"\nsaved {outdir / 'linear_misa.json'}" + (f" and {plot_path}" if plot_path else ""))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        description="icp_rl demo: the paper's linear MISA experiment at a small size.",
+        epilog="Example: python -m icp_rl.demo --seeds 3 --out /tmp/demo")
+    parser.add_argument("--out", default="demo_output", help="folder for the plot and JSON")
+    parser.add_argument("--seeds", type=int, default=0, help="seeds (default: 5)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--icp", action="store_true",
+                        help="run plain ICP on a built-in example instead")
+    parser.add_argument("--alpha", type=float, default=0.05, help="with --icp")
+    parser.add_argument("--n", type=int, default=500, help="with --icp: rows per environment")
+    parser.add_argument("--seed", type=int, default=0, help="with --icp")
+    parser.add_argument("--json", metavar="OUT", help="with --icp: save the result as JSON")
+    args = parser.parse_args(argv)
+    if args.icp:
+        return run_icp_example(args.alpha, args.n, args.seed, args.json)
+    return run_linear_demo(args.out, args.seeds, args.quiet)
 
 
 if __name__ == "__main__":  # pragma: no cover
