@@ -65,7 +65,7 @@ def main(argv=None) -> int:
         "environment, because they do not read x3; the models on all of x carry a small "
         "least-squares weight on x3 (pure estimation noise, x3 is irrelevant), and the error "
         "grows with v^2 once v leaves the training range. The Bellman error includes the "
-        "irreducible noise of the TD target (about 15 here) on both.",
+        "irreducible noise of the TD target on both (the level of the phi(x) column).",
     ])
     print(text)
     if write_results:

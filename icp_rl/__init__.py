@@ -6,10 +6,10 @@ statistics, :mod:`icp_rl.rl` for reinforcement-learning adapters and environment
 """
 
 from .abstractions import CausalStateResult, select_causal_state
-from .causal import ICPResult, icp
+from .causal import ICPResult, hidden_icp, icp, nonlinear_icp
 from .causal.estimator import ICP
 
 __version__ = "0.1.0"
 
-__all__ = ["icp", "ICP", "ICPResult", "select_causal_state", "CausalStateResult",
-           "__version__"]
+__all__ = ["icp", "ICP", "ICPResult", "hidden_icp", "nonlinear_icp", "select_causal_state",
+           "CausalStateResult", "__version__"]

@@ -4,6 +4,7 @@ from .hidden_icp import HiddenICPResult, hidden_icp
 from .linear_icp import icp, icp_from_moments
 from .logistic_icp import classification_icp
 from .moments import EnvironmentMoments, Moments
+from .nonlinear_icp import NonlinearICPResult, nonlinear_icp
 from .result import EnvironmentSummary, ICPResult, SetCoefficients
 
 __all__ = [
@@ -12,6 +13,8 @@ __all__ = [
     "classification_icp",
     "hidden_icp",
     "HiddenICPResult",
+    "nonlinear_icp",
+    "NonlinearICPResult",
     "ICPResult",
     "SetCoefficients",
     "EnvironmentSummary",

@@ -1,0 +1,465 @@
+"""Nonlinear Invariant Causal Prediction (Heinze-Deml, Peters & Meinshausen, 2018).
+
+The search of R's ``nonlinearICP``: the empty set, then all subsets by size, each tested for
+invariance with a flexible regression (:mod:`icp_rl.causal.nonlinear_tests`); the estimate
+is the intersection of the accepted sets, and when it is empty the *defining sets* (the
+minimal sets that meet every accepted set) say which groups hold at least one parent.
+"""
+
+from __future__ import annotations
+
+import itertools
+import sys
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from ._subsets import SetList, SetPValues, _index_dtype, combination_chunks, count_subsets
+from ._validation import check_alpha, validate_icp_data
+from .linear_icp import _check_max_set_size
+from .nonlinear_tests import (
+    callable_pvalue,
+    check_int,
+    check_regressor,
+    environment_folds,
+    environment_split,
+    ks_pvalue,
+    out_of_fold_predictions,
+    random_forest_importance,
+    residual_distribution_pvalue,
+    resolve_nonlinear_test,
+    target_prediction_pvalue,
+)
+from .result import EnvironmentSummary, _json_float
+
+__all__ = ["NonlinearICPResult", "nonlinear_icp", "minimal_hitting_sets",
+           "MAX_NONLINEAR_SETS", "MAX_HITTING_CANDIDATES"]
+
+#: A search above this many sets (each costing ``n_folds`` fits) needs ``max_set_size``
+#: or ``preselection``.
+MAX_NONLINEAR_SETS = 2**14
+#: Searches with at least this many sets show a progress bar unless ``progress=False``.
+PROGRESS_THRESHOLD = 64
+#: The defining-set search examines at most this many candidate sets.
+MAX_HITTING_CANDIDATES = 100_000
+PRESELECTION_METHODS = ("random_forest",)
+
+
+def _mask(members: Iterable[int]) -> int:
+    out = 0
+    for j in members:
+        out |= 1 << int(j)
+    return out
+
+
+def _members(mask: int) -> frozenset:
+    return frozenset(j for j in range(mask.bit_length()) if mask >> j & 1)
+
+
+def minimal_hitting_sets(sets: Iterable[Iterable[int]],
+                         max_candidates: int = MAX_HITTING_CANDIDATES
+                         ) -> tuple[tuple[frozenset, ...], bool]:
+    """All minimal sets that share at least one member with every set in ``sets``.
+
+    Candidates are drawn from the members of ``sets`` by increasing size, so the output is
+    ordered by size, then lexicographically. Members of singleton sets belong to every
+    hitting set and are fixed first. At most ``max_candidates`` candidates are examined; the
+    second value is False when that cap stopped the search (the sets found are then all the
+    minimal hitting sets up to the last size searched completely, plus some of the next).
+    No set hits an empty set: a collection containing one gives ``((), True)``.
+
+    Examples
+    --------
+    >>> minimal_hitting_sets([{0, 1}, {1, 2}, {0, 2}])
+    ((frozenset({0, 1}), frozenset({0, 2}), frozenset({1, 2})), True)
+    >>> minimal_hitting_sets([{3}, {0, 1}, {1, 3}])
+    ((frozenset({0, 3}), frozenset({1, 3})), True)
+    """
+    masks = sorted({_mask(s) for s in sets}, key=lambda m: (m.bit_count(), m))
+    if not masks:
+        return (), True
+    if masks[0] == 0:
+        return (), True
+    minimal = [m for i, m in enumerate(masks) if not any(o & m == o for o in masks[:i])]
+    forced = _mask(j for m in minimal if m.bit_count() == 1 for j in _members(m))
+    rest = [m for m in minimal if not m & forced]
+    universe = sorted(_members(_mask(j for m in rest for j in _members(m))))
+    found: list[int] = []
+    examined = 0
+    for size in range(len(rest) + 1 if rest else 1):
+        for combo in itertools.combinations(universe, size):
+            examined += 1
+            if examined > max_candidates:
+                return tuple(_members(forced | h) for h in found), False
+            cand = _mask(combo)
+            if all(cand & m for m in rest) and not any(h & cand == h for h in found):
+                found.append(cand)
+    return tuple(_members(forced | h) for h in found), True
+
+
+@dataclass(frozen=True)
+class NonlinearICPResult:
+    """Outcome of :func:`nonlinear_icp`.
+
+    Attributes
+    ----------
+    causal_set : frozenset of int
+        Estimated causal predictors (0-based columns): the intersection of the accepted
+        sets; empty when none (or the empty set) is accepted.
+    accepted_sets : SetList
+        The tested sets with p-value > alpha, in test order.
+    set_pvalues : SetPValues
+        p-value of every tested set (mapping frozenset -> float), the empty set included.
+    pvalues : ndarray of shape (p,)
+        Per variable, the largest p-value of a tested set without it; 1 for variables not
+        preselected, and all 1 when no set is accepted (the invariance model is rejected).
+    defining_sets : tuple of frozenset
+        When the estimate is empty: the minimal sets meeting every accepted set (each holds
+        at least one parent when the true parents are accepted). Empty otherwise.
+    defining_sets_complete : bool
+        False when the defining-set search hit :data:`MAX_HITTING_CANDIDATES`.
+    preselected : tuple of int or None
+        The columns kept by the preselection, None when all were searched.
+    complete : bool
+        False when ``stop_if_empty`` skipped sets (see :func:`nonlinear_icp`).
+    """
+
+    causal_set: frozenset
+    accepted_sets: SetList
+    set_pvalues: SetPValues
+    pvalues: np.ndarray
+    defining_sets: tuple[frozenset, ...]
+    defining_sets_complete: bool
+    preselected: tuple[int, ...] | None
+    complete: bool
+    feature_names: tuple[str, ...]
+    environments: EnvironmentSummary
+    alpha: float
+    test: str
+    regressor: str
+    max_set_size: int
+    notes: tuple[str, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        self.pvalues.setflags(write=False)
+
+    @property
+    def causal_names(self) -> tuple[str, ...]:
+        """Names of the estimated causal predictors, in column order."""
+        return self.names_of(self.causal_set)
+
+    @property
+    def defining_names(self) -> tuple[tuple[str, ...], ...]:
+        """Feature names of each defining set."""
+        return tuple(self.names_of(s) for s in self.defining_sets)
+
+    @property
+    def model_rejected(self) -> bool:
+        """True when no tested set was accepted."""
+        return len(self.accepted_sets) == 0
+
+    @property
+    def n_sets_tested(self) -> int:
+        return len(self.set_pvalues)
+
+    def names_of(self, subset: Iterable[int]) -> tuple[str, ...]:
+        """Feature names of a set of column indices."""
+        return tuple(self.feature_names[j] for j in sorted(subset))
+
+    def summary(self) -> str:
+        """A readable account of the search and the per-variable p-values."""
+        envs = ", ".join(f"{lab!r} (n={m})" for lab, m in
+                         zip(self.environments.labels, self.environments.sizes))
+        head = [
+            "Nonlinear Invariant Causal Prediction",
+            f"  test: {self.test}   alpha: {self.alpha:g}   environments: {envs}",
+            f"  regressor: {self.regressor}",
+            f"  sets tested: {self.n_sets_tested}   accepted: {len(self.accepted_sets)}",
+        ]
+        if self.preselected is not None:
+            head.append("  preselected: " + ", ".join(self.names_of(self.preselected)))
+        if self.model_rejected:
+            head.append("  NO SET ACCEPTED: no set of predictors gives an invariant model "
+                        "(hidden variables or an intervention on the target?)")
+        head.append(f"  estimated causal predictors: {', '.join(self.causal_names) or '(empty)'}")
+        if self.defining_sets:
+            head.append("  defining sets (each holds a parent): " + "; ".join(
+                "{" + ", ".join(names) + "}" for names in self.defining_names))
+        head.extend(f"  note: {note}" for note in self.notes)
+        width = max(8, *(len(n) for n in self.feature_names))
+        lines = [f"  {'variable':<{width}}  {'p-value':>10}"]
+        chosen = set(range(len(self.feature_names)) if self.preselected is None
+                     else self.preselected)
+        for j, name in enumerate(self.feature_names):
+            mark = " *" if j in self.causal_set else (
+                "  (not preselected)" if j not in chosen else "")
+            lines.append(f"  {name:<{width}}  {self.pvalues[j]:>10.4g}{mark}")
+        return "\n".join(head + lines)
+
+    def __str__(self) -> str:
+        return self.summary()
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-serialisable dictionary (non-finite numbers become "inf"/"nan")."""
+        labels = self.environments.labels
+        return {
+            "test": self.test,
+            "alpha": self.alpha,
+            "regressor": self.regressor,
+            "max_set_size": self.max_set_size,
+            "complete": self.complete,
+            "feature_names": list(self.feature_names),
+            "environments": [{"label": lab if isinstance(lab, (int, float, str, bool))
+                              else str(lab), "n": int(m)}
+                             for lab, m in zip(labels, self.environments.sizes)],
+            "causal_set": sorted(int(j) for j in self.causal_set),
+            "causal_names": list(self.causal_names),
+            "accepted_sets": [sorted(int(j) for j in s) for s in self.accepted_sets],
+            "set_pvalues": [{"set": sorted(int(j) for j in s), "pvalue": _json_float(pv)}
+                            for s, pv in self.set_pvalues.items()],
+            "pvalues": {n: _json_float(v) for n, v in zip(self.feature_names, self.pvalues)},
+            "defining_sets": [sorted(int(j) for j in s) for s in self.defining_sets],
+            "defining_names": [list(names) for names in self.defining_names],
+            "defining_sets_complete": self.defining_sets_complete,
+            "preselected": None if self.preselected is None else list(self.preselected),
+            "model_rejected": self.model_rejected,
+            "n_sets_tested": self.n_sets_tested,
+            "notes": list(self.notes),
+        }
+
+
+def nonlinear_icp(
+    X: object,
+    y: object,
+    environments: object,
+    *,
+    test: str | Callable = "residual_distribution",
+    regressor: object = None,
+    alpha: float = 0.05,
+    max_set_size: int | None = None,
+    stop_if_empty: bool = True,
+    preselection: str | None = None,
+    max_preselected: int = 8,
+    n_folds: int = 5,
+    seed: int = 0,
+    progress: bool | None = None,
+) -> NonlinearICPResult:
+    """Nonlinear invariant causal prediction of ``y`` from the columns of ``X``.
+
+    The empty set, then every subset S by size (up to ``max_set_size``), is tested for
+    invariance of the conditional distribution of y given X_S across environments; S is
+    accepted when its p-value exceeds ``alpha``. The estimate, the intersection of the
+    accepted sets, lies within the causal parents with probability about ``1 - alpha``
+    (the tests are asymptotic, so the level holds only approximately).
+
+    Parameters
+    ----------
+    X : array-like or DataFrame of shape (n, p)
+        Numeric predictors. DataFrame column names become feature names, else ``X1..Xp``.
+    y : array-like of shape (n,)
+        Numeric response.
+    environments : array-like of shape (n,)
+        One hashable label per row; at least 2 environments with at least 3 rows each.
+    test : {"residual_distribution", "ks", "target_prediction"} or callable
+        ``"residual_distribution"``: out-of-fold residuals of the regression of y on X_S
+        (y minus its mean for the empty set), Levene test of the variances and Wilcoxon
+        tests of each environment against the rest (see
+        :func:`~icp_rl.causal.nonlinear_tests.residual_distribution_pvalue`). ``"ks"``:
+        Kolmogorov-Smirnov tests of the same residuals. ``"target_prediction"``: an F-test
+        of whether the environment improves predictions of y on a held-out 20% of each
+        environment (:func:`~icp_rl.causal.nonlinear_tests.target_prediction_pvalue`).
+        A callable ``f(residuals, environments) -> p`` gets the out-of-fold residuals and
+        the environment codes (ints 0..K-1 in order of first appearance).
+    regressor : scikit-learn regressor, optional
+        Cloned for every fit; an unset ``random_state`` becomes ``seed``. Default
+        ``RandomForestRegressor(n_estimators=100, min_samples_leaf=5)``: no tuning,
+        deterministic, single-threaded, and the forest of R's tests (its out-of-bag
+        predictions become out-of-fold ones here); see
+        :func:`~icp_rl.causal.nonlinear_tests.default_regressor`.
+    alpha : float, default 0.05
+        Level of the invariance tests.
+    max_set_size : int, optional
+        Largest set size to test (default: all).
+    stop_if_empty : bool, default True
+        R's pruning, once two sets are accepted: while the estimate is non-empty, a later
+        set containing it is skipped (its outcome cannot change the estimate); once the
+        estimate is empty, a later set containing an accepted set is skipped (it cannot
+        change the defining sets), so after accepting the empty set and one more set the
+        search stops. Any skip makes the result partial (``complete=False``): per-variable
+        p-values are then exact for the estimate's members and lower bounds (still above
+        alpha) for the others. False tests every set.
+    preselection : {"random_forest"}, optional
+        When ``p > max_preselected``, search only the ``max_preselected`` columns with the
+        largest random-forest impurity importance for y (R's ``varSelectionRF``, see
+        :func:`~icp_rl.causal.nonlinear_tests.random_forest_importance`); the others get
+        p-value 1 and ``preselected`` lists the kept columns.
+    max_preselected : int, default 8
+    n_folds : int, default 5
+        Folds of the out-of-fold predictions (rows of every environment spread evenly).
+    seed : int, default 0
+        Seeds the folds, the held-out split, the preselection forest and the regressor.
+    progress : bool, optional
+        Show a progress bar (tqdm, on stderr); default: only for 64 sets or more.
+
+    Returns
+    -------
+    NonlinearICPResult
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from sklearn.ensemble import RandomForestRegressor
+    >>> rng = np.random.default_rng(0)
+    >>> env = np.repeat([0, 1], 200)
+    >>> x1 = rng.normal(size=400) + 2 * env            # intervened on
+    >>> y = np.tanh(x1) + 0.3 * rng.normal(size=400)
+    >>> x2 = y + 0.3 * rng.normal(size=400) + env      # an effect, intervened on
+    >>> forest = RandomForestRegressor(n_estimators=20, min_samples_leaf=10)
+    >>> result = nonlinear_icp(np.column_stack([x1, x2]), y, env, regressor=forest)
+    >>> result.causal_names
+    ('X1',)
+    """
+    alpha = check_alpha(alpha)
+    test_spec = resolve_nonlinear_test(test)
+    data = validate_icp_data(X, y, environments)
+    seed = check_int(seed, "seed", 0)
+    n_folds = check_int(n_folds, "n_folds", 2)
+    max_preselected = check_int(max_preselected, "max_preselected", 1)
+    reg = check_regressor(regressor, seed)
+    n, p = data.X.shape
+    K = len(data.labels)
+    if n_folds > n:
+        raise ValueError(f"n_folds = {n_folds} exceeds the {n} rows; pass n_folds <= {n}")
+    if preselection is not None and preselection not in PRESELECTION_METHODS:
+        raise ValueError(f"unknown preselection {preselection!r}; valid: "
+                         f"{list(PRESELECTION_METHODS)} or None")
+    notes: list[str] = []
+    if preselection is not None and p > max_preselected:
+        importance = random_forest_importance(data.X, data.y, seed)
+        top = np.lexsort((np.arange(p), -importance))[:max_preselected]
+        candidates = np.sort(top)
+        preselected: tuple[int, ...] | None = tuple(int(j) for j in candidates)
+        notes.append(f"random-forest preselection kept {max_preselected} of {p} variables: "
+                     + ", ".join(data.feature_names[j] for j in candidates))
+    else:
+        candidates = np.arange(p)
+        preselected = None
+    q = len(candidates)
+    m = _check_max_set_size(max_set_size, q)
+    total = count_subsets(q, m)
+    if total > MAX_NONLINEAR_SETS:
+        raise ValueError(
+            f"a search over {q} predictors would test {total:,} sets (more than "
+            f"{MAX_NONLINEAR_SETS:,}), each with {n_folds} regression fits; pass "
+            "max_set_size (e.g. max_set_size=3) or preselection='random_forest'"
+        )
+    if test_spec == "target_prediction":
+        split = environment_split(data.codes, seed)
+        if len(split[1]) - m - K < 1:
+            raise ValueError(
+                f"the target-prediction test holds out {len(split[1])} rows, too few for "
+                f"sets of {m} predictors and {K - 1} environment dummies; pass "
+                f"max_set_size <= {max(len(split[1]) - K - 1, 0)} or use more rows")
+    folds = environment_folds(data.codes, n_folds, seed)
+
+    def pvalue_of(cols: np.ndarray) -> float:
+        Xs = data.X[:, cols]
+        if test_spec == "target_prediction":
+            return target_prediction_pvalue(Xs, data.y, data.codes, reg, split, seed)
+        if len(cols) == 0:
+            resid = data.y - data.y.mean()
+        else:
+            resid = data.y - out_of_fold_predictions(reg, Xs, data.y, folds, seed)
+        if test_spec == "residual_distribution":
+            return residual_distribution_pvalue(resid, data.codes)
+        if test_spec == "ks":
+            return ks_pvalue(resid, data.codes)
+        return callable_pvalue(test_spec, resid, data.codes)
+
+    dtype = _index_dtype(p)
+    idx_levels: list[np.ndarray] = []
+    pv_levels: list[np.ndarray] = []
+    acc_levels: list[np.ndarray] = []
+    accepted: list[int] = []
+    inter = 0
+    n_tested = 0
+    show = (total >= PROGRESS_THRESHOLD) if progress is None else bool(progress)
+    bar = tqdm(total=total, disable=not show, unit="sets", desc="nonlinear ICP",
+               file=sys.stderr, leave=False)
+    try:
+        for s in range(m + 1):
+            rows: list[np.ndarray] = []
+            pvs: list[float] = []
+            for chunk in combination_chunks(q, s, 256):
+                for combo in chunk:
+                    cols = candidates[combo.astype(np.intp)]
+                    mask = _mask(cols)
+                    bar.update(1)
+                    if stop_if_empty and len(accepted) >= 2 and (
+                            (inter and mask & inter == inter)
+                            or (not inter and any(mask & a == a for a in accepted))):
+                        continue
+                    pv = pvalue_of(cols)
+                    rows.append(cols)
+                    pvs.append(pv)
+                    if pv > alpha:
+                        inter = mask if not accepted else inter & mask
+                        accepted.append(mask)
+            if rows:
+                idx = np.array(rows, dtype=dtype).reshape(len(rows), s)
+                pv_arr = np.array(pvs)
+                idx_levels.append(idx)
+                pv_levels.append(pv_arr)
+                acc_levels.append(idx[pv_arr > alpha])
+                n_tested += len(rows)
+    finally:
+        bar.close()
+    store = SetPValues(p, idx_levels, pv_levels)
+    accepted_sets = SetList(acc_levels)
+    complete = n_tested == total
+    if not complete:
+        notes.append(f"stop_if_empty skipped {total - n_tested} of {total} sets whose outcome "
+                     "could not change the estimate or the defining sets; p-values of "
+                     "variables outside the estimate are lower bounds")
+    causal = _members(inter) if accepted else frozenset()
+    defining: tuple[frozenset, ...] = ()
+    defining_complete = True
+    if not accepted:
+        notes.append("no set accepted: the invariance model is rejected; every p-value is 1")
+        pvalues = np.ones(p)
+    else:
+        pvalues = store.max_excluding()
+        if preselected is not None:
+            outside = np.setdiff1d(np.arange(p), candidates)
+            pvalues[outside] = 1.0
+        if not causal:
+            if 0 in accepted:
+                notes.append("the empty set was accepted: no defining sets")
+            else:
+                defining, defining_complete = minimal_hitting_sets(
+                    _members(a) for a in accepted)
+                if not defining_complete:
+                    notes.append(f"defining-set search stopped after {MAX_HITTING_CANDIDATES:,}"
+                                 " candidates; larger defining sets may be missing")
+    return NonlinearICPResult(
+        causal_set=causal,
+        accepted_sets=accepted_sets,
+        set_pvalues=store,
+        pvalues=pvalues,
+        defining_sets=defining,
+        defining_sets_complete=defining_complete,
+        preselected=preselected,
+        complete=complete,
+        feature_names=data.feature_names,
+        environments=EnvironmentSummary(tuple(data.labels),
+                                        tuple(int(v) for v in data.sizes)),
+        alpha=alpha,
+        test=test_spec if isinstance(test_spec, str) else (
+            "callable:" + getattr(test_spec, "__name__", type(test_spec).__name__)),
+        regressor=repr(reg),
+        max_set_size=m,
+        notes=tuple(notes),
+    )

@@ -1,0 +1,319 @@
+"""Invariance tests of nonlinear ICP (Heinze-Deml, Peters & Meinshausen, 2018).
+
+Each test returns one p-value for the null hypothesis that the conditional distribution of
+y given X_S is the same in every environment, from a flexible regression of y on X_S.
+Environments are integer codes ``0..K-1``; "rest" means all rows outside environment k.
+
+* :func:`residual_distribution_pvalue` (R's ``InvariantResidualDistributionTest`` with
+  ``leveneAndWilcoxResidualDistributions``) and :func:`ks_pvalue` (its
+  ``ksResidualDistributions`` variant) compare the distributions of out-of-fold residuals.
+* :func:`target_prediction_pvalue` (R's ``InvariantTargetPrediction`` with
+  ``fTestTargetY``) asks whether adding the environment improves held-out predictions.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from numbers import Integral
+
+import numpy as np
+from scipy import stats
+from sklearn.base import clone
+from sklearn.ensemble import RandomForestRegressor
+
+__all__ = [
+    "TEST_NAMES",
+    "default_regressor",
+    "environment_folds",
+    "environment_split",
+    "ks_pvalue",
+    "out_of_fold_predictions",
+    "random_forest_importance",
+    "residual_distribution_pvalue",
+    "resolve_nonlinear_test",
+    "target_prediction_pvalue",
+]
+
+#: Valid names for ``test`` (plus any callable ``f(residuals, environments) -> p``).
+TEST_NAMES = ("residual_distribution", "ks", "target_prediction")
+
+#: Share of each environment's rows held out by the target-prediction test (R: 0.2).
+TEST_FRACTION = 0.2
+
+
+def resolve_nonlinear_test(test: object) -> str | Callable:
+    """Return the canonical test name (or the callable); raise on unknown names."""
+    if callable(test):
+        return test
+    if not isinstance(test, str):
+        raise TypeError(
+            f"test must be one of {list(TEST_NAMES)} or a callable f(residuals, "
+            f"environments) -> p-value, got {type(test).__name__}"
+        )
+    key = test.lower().replace("-", "_")
+    if key in TEST_NAMES:
+        return key
+    raise ValueError(
+        f"unknown test {test!r}; valid tests are {list(TEST_NAMES)} or a callable "
+        "f(residuals, environments) -> p-value"
+    )
+
+
+def default_regressor(seed: int = 0) -> RandomForestRegressor:
+    """The default regressor: ``RandomForestRegressor(n_estimators=100, min_samples_leaf=5)``.
+
+    A random forest needs no tuning or scaling, is deterministic given ``seed``, runs
+    single-threaded (no OpenMP pool to oversubscribe on a shared machine) and is the forest
+    option of R's tests (``nodesize = 5``).
+
+    >>> default_regressor(3).get_params()["min_samples_leaf"]
+    5
+    """
+    return RandomForestRegressor(n_estimators=100, min_samples_leaf=5, random_state=seed)
+
+
+def check_regressor(regressor: object, seed: int) -> object:
+    """The regressor to clone for every fit (the default when ``regressor`` is None)."""
+    if regressor is None:
+        return default_regressor(seed)
+    if isinstance(regressor, type):
+        raise TypeError(
+            f"regressor must be an estimator instance, got the class {regressor.__name__}; "
+            f"pass {regressor.__name__}()"
+        )
+    if not (hasattr(regressor, "fit") and hasattr(regressor, "predict")
+            and hasattr(regressor, "get_params")):
+        raise TypeError(
+            "regressor must be a scikit-learn style regressor with fit, predict and "
+            f"get_params (e.g. RandomForestRegressor()), got {type(regressor).__name__}"
+        )
+    return regressor
+
+
+def fresh_regressor(regressor: object, seed: int) -> object:
+    """An unfitted clone; an unset ``random_state`` parameter is set to ``seed``."""
+    est = clone(regressor)
+    params = est.get_params(deep=False)
+    if "random_state" in params and params["random_state"] is None:
+        est.set_params(random_state=seed)
+    return est
+
+
+def check_int(value: object, name: str, minimum: int) -> int:
+    """``value`` as an int >= ``minimum`` (bools are rejected)."""
+    if isinstance(value, bool) or not isinstance(value, Integral):
+        raise TypeError(f"{name} must be an integer, got {type(value).__name__}")
+    if value < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value}")
+    return int(value)
+
+
+def environment_folds(codes: np.ndarray, n_folds: int, seed: int) -> list[np.ndarray]:
+    """Fold number of each row: every environment's rows are shuffled and dealt in turn.
+
+    Returns one array of row indices per fold; each fold holds about ``1 / n_folds`` of
+    every environment.
+
+    >>> [f.tolist() for f in environment_folds(np.array([0, 0, 1, 1]), 2, seed=0)]
+    [[0, 2], [1, 3]]
+    """
+    fold = np.empty(len(codes), dtype=np.intp)
+    rng = np.random.default_rng(seed)
+    start = 0
+    for k in range(int(codes.max()) + 1):
+        rows = np.flatnonzero(codes == k)
+        fold[rng.permutation(rows)] = (start + np.arange(len(rows))) % n_folds
+        start += len(rows)
+    return [np.flatnonzero(fold == f) for f in range(n_folds) if np.any(fold == f)]
+
+
+def out_of_fold_predictions(regressor: object, Xs: np.ndarray, y: np.ndarray,
+                            folds: list[np.ndarray], seed: int) -> np.ndarray:
+    """Predictions of y for every row from a clone fitted on the other folds."""
+    pred = np.empty(len(y))
+    everything = np.ones(len(y), dtype=bool)
+    for test_rows in folds:
+        train = everything.copy()
+        train[test_rows] = False
+        est = fresh_regressor(regressor, seed)
+        est.fit(Xs[train], y[train])
+        pred[test_rows] = np.asarray(est.predict(Xs[test_rows]), dtype=np.float64).ravel()
+    return pred
+
+
+def _one_vs_rest(codes: np.ndarray) -> tuple[list[int], int]:
+    """Environments to compare with the rest and the Bonferroni factor c."""
+    K = int(codes.max()) + 1
+    return ([0], 1) if K == 2 else (list(range(K)), K)
+
+
+@contextmanager
+def _quiet() -> Iterator[None]:
+    """Silence scipy/numpy warnings from degenerate (constant) samples."""
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore")
+        yield
+
+
+def _finite_or_one(p: float) -> float:
+    return 1.0 if not math.isfinite(p) else float(p)
+
+
+def residual_distribution_pvalue(residuals: np.ndarray, codes: np.ndarray) -> float:
+    """Levene test of equal variances and Wilcoxon rank-sum tests of equal location.
+
+    ``p = min(1, 2 min(p_Levene, c min_k p_Wilcoxon(k vs rest)))`` with c = 1 and only the
+    first environment against the other for 2 environments, else c = K over all K
+    environments. Levene uses the mean as centre (R's ``levene.test(location = "mean")``).
+    Degenerate (constant) samples give p = 1 for that part.
+
+    >>> r = np.linspace(-1.0, 1.0, 20)
+    >>> env = np.repeat([0, 1], 20)
+    >>> residual_distribution_pvalue(np.r_[r, r], env)
+    1.0
+    >>> residual_distribution_pvalue(np.r_[r, 3 * r], env) < 0.001  # variances differ
+    True
+    """
+    residuals = np.asarray(residuals, dtype=np.float64)
+    envs, c = _one_vs_rest(codes)
+    K = int(codes.max()) + 1
+    with _quiet():
+        groups = [residuals[codes == k] for k in range(K)]
+        p_levene = _finite_or_one(stats.levene(*groups, center="mean").pvalue)
+        p_wilcox = min(
+            _finite_or_one(stats.mannwhitneyu(residuals[codes == k], residuals[codes != k],
+                                              alternative="two-sided").pvalue)
+            for k in envs
+        )
+    return float(min(1.0, 2.0 * min(p_levene, c * p_wilcox)))
+
+
+def ks_pvalue(residuals: np.ndarray, codes: np.ndarray) -> float:
+    """``min(1, c min_k p_KS(k vs rest))``: two-sample Kolmogorov-Smirnov tests.
+
+    As in :func:`residual_distribution_pvalue`, 2 environments give one comparison
+    (c = 1), K > 2 environments give K comparisons and c = K.
+
+    >>> r = np.r_[np.linspace(-1, 1, 20), np.linspace(2, 4, 20)]
+    >>> ks_pvalue(r, np.repeat([0, 1], 20)) < 1e-6
+    True
+    """
+    residuals = np.asarray(residuals, dtype=np.float64)
+    envs, c = _one_vs_rest(codes)
+    with _quiet():
+        p = min(_finite_or_one(stats.ks_2samp(residuals[codes == k],
+                                              residuals[codes != k]).pvalue) for k in envs)
+    return float(min(1.0, c * p))
+
+
+def environment_split(codes: np.ndarray, seed: int,
+                      test_fraction: float = TEST_FRACTION) -> tuple[np.ndarray, np.ndarray]:
+    """Stratified train/test rows: ``round(test_fraction n_k)`` (at least 1) of each
+    environment's rows, drawn at random, are held out.
+
+    >>> train, test = environment_split(np.repeat([0, 1], 10), seed=0)
+    >>> len(train), len(test)
+    (16, 4)
+    """
+    rng = np.random.default_rng(seed)
+    held = np.zeros(len(codes), dtype=bool)
+    for k in range(int(codes.max()) + 1):
+        rows = np.flatnonzero(codes == k)
+        m = min(len(rows) - 1, max(1, int(round(test_fraction * len(rows)))))
+        held[rng.choice(rows, size=m, replace=False)] = True
+    return np.flatnonzero(~held), np.flatnonzero(held)
+
+
+def one_hot(codes: np.ndarray) -> np.ndarray:
+    """Dummy columns of environments 1..K-1 (environment 0 is the baseline)."""
+    K = int(codes.max()) + 1
+    return (codes[:, None] == np.arange(1, K)[None, :]).astype(np.float64)
+
+
+def target_prediction_pvalue(Xs: np.ndarray, y: np.ndarray, codes: np.ndarray,
+                             regressor: object, split: tuple[np.ndarray, np.ndarray],
+                             seed: int) -> float:
+    """Does knowing the environment improve held-out predictions of y given X_S?
+
+    On the training rows of ``split`` the regressor is fitted to y from X_S (the training
+    mean when S is empty) and from ``[X_S, D]``, D the K - 1 environment dummies. On the
+    ``n_test`` held-out rows, with SSE the sums of squared prediction errors,
+    ``dimE = K - 1`` and ``s = |S|``::
+
+        F = ((SSE_X - SSE_XE) / dimE) / (SSE_XE / (n_test - s - 1 - dimE))
+        p = P(F(dimE, n_test - s - 1 - dimE) > F)
+
+    (R's ``fTestTargetY``; R takes dimE = 1 for a factor E whatever its number of levels,
+    which agrees for 2 environments.) ``SSE_XE = 0`` gives p = 1 if ``SSE_X = 0`` else 0.
+
+    >>> rng = np.random.default_rng(0)
+    >>> codes = np.repeat([0, 1], 100)
+    >>> y = 2.0 * codes + rng.normal(size=200)
+    >>> from sklearn.linear_model import LinearRegression
+    >>> p = target_prediction_pvalue(np.zeros((200, 0)), y, codes, LinearRegression(),
+    ...                              environment_split(codes, seed=0), seed=0)
+    >>> p < 1e-6
+    True
+    """
+    train, test = split
+    s = Xs.shape[1]
+    dim_e = int(codes.max())
+    dof = len(test) - s - 1 - dim_e
+    if dof < 1:
+        raise ValueError(
+            f"the target-prediction test holds out {len(test)} rows, too few for sets of "
+            f"{s} predictors and {dim_e} environment dummies; pass a smaller max_set_size "
+            "or use more rows"
+        )
+    D = one_hot(codes)
+    if s == 0:
+        pred_x = np.full(len(test), y[train].mean())
+    else:
+        est = fresh_regressor(regressor, seed).fit(Xs[train], y[train])
+        pred_x = np.asarray(est.predict(Xs[test]), dtype=np.float64).ravel()
+    XE = np.column_stack([Xs, D])
+    est = fresh_regressor(regressor, seed).fit(XE[train], y[train])
+    pred_xe = np.asarray(est.predict(XE[test]), dtype=np.float64).ravel()
+    sse_x = float(np.sum((y[test] - pred_x) ** 2))
+    sse_xe = float(np.sum((y[test] - pred_xe) ** 2))
+    if sse_xe <= 0.0:
+        return 1.0 if sse_x <= 0.0 else 0.0
+    F = ((sse_x - sse_xe) / dim_e) / (sse_xe / dof)
+    return float(min(1.0, stats.f.sf(F, dim_e, dof)))
+
+
+def callable_pvalue(test: Callable, residuals: np.ndarray, codes: np.ndarray) -> float:
+    """Call a user test ``f(residuals, environments)`` and check that it gave a p-value."""
+    p = test(residuals, codes.copy())
+    try:
+        value = float(p)
+    except (TypeError, ValueError):
+        raise TypeError(
+            f"the test function must return a p-value (a float in [0, 1]), got "
+            f"{type(p).__name__}"
+        ) from None
+    if not (0.0 <= value <= 1.0):
+        raise ValueError(f"the test function returned {p!r}; a p-value must lie in [0, 1]")
+    return value
+
+
+def random_forest_importance(X: np.ndarray, y: np.ndarray, seed: int) -> np.ndarray:
+    """Impurity (mean decrease in squared error) importance of each column for y.
+
+    The forest follows R's ``varSelectionRF`` (``randomForest`` defaults): 100 trees,
+    ``sqrt(p)`` candidate columns per split, bootstrap samples of ``min(n, 500)`` rows,
+    at least 5 rows per leaf. Impurity importance is R's ``IncNodePurity``; it needs no
+    extra fits, unlike permutation importance.
+
+    >>> rng = np.random.default_rng(0)
+    >>> X = rng.normal(size=(200, 3))
+    >>> int(np.argmax(random_forest_importance(X, np.tanh(X[:, 2]), seed=0)))
+    2
+    """
+    forest = RandomForestRegressor(n_estimators=100, max_features="sqrt", min_samples_leaf=5,
+                                   max_samples=min(len(y), 500), random_state=seed)
+    forest.fit(X, y)
+    return np.asarray(forest.feature_importances_, dtype=np.float64)
