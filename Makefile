@@ -4,16 +4,27 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-fast lint bench bench-quick clean
+.PHONY: demo test test-fast test-core lint bench bench-quick clean
 BENCH := .venv-bench
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 
+# torch first and pinned (the CPU wheel on this disk): anything that asks for torch later
+# is then satisfied and no CUDA build is downloaded.
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[dev,plot,rl,io,minari]"
+	$(BIN)/python -m pip install --quiet torch==2.13.0
+	$(BIN)/python -m pip install --quiet -e ".[dev,plot,rl,io,minari,neural]" \
+		stable-baselines3==2.9.2
 	touch $(STAMP)
+
+# The core without the optional extras (no torch, gymnasium, minari): what must still pass.
+CORE := .venv-core
+test-core:
+	test -x $(CORE)/bin/python || $(PYTHON) -m venv $(CORE)
+	$(CORE)/bin/python -m pip install --quiet -e ".[dev,plot]"
+	$(CORE)/bin/python -m pytest -q
 
 demo: $(STAMP)
 	$(BIN)/python -m icp_rl.demo
@@ -43,4 +54,4 @@ bench-quick: $(BENCH)/.installed
 	$(BENCH)/bin/python benchmarks/icp_statistics.py --quick
 
 clean:
-	rm -rf $(VENV) $(BENCH) build *.egg-info .pytest_cache .ruff_cache
+	rm -rf $(VENV) $(BENCH) $(CORE) build *.egg-info .pytest_cache .ruff_cache
