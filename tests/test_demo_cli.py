@@ -15,6 +15,7 @@ from icp_rl.experiments.linear_misa import LinearExperimentConfig, run_linear_ex
 
 @pytest.fixture(scope="module")
 def experiment():
+    pytest.importorskip("gymnasium")
     cfg = LinearExperimentConfig(n_seeds=3, steps_per_environment=1000, test_steps=500)
     return run_linear_experiment(cfg, progress=False)
 
@@ -43,6 +44,7 @@ def test_experiment_json_and_plot(experiment, tmp_path):
 
 
 def test_demo_runs_end_to_end(tmp_path, capsys):
+    pytest.importorskip("gymnasium")
     assert demo(["--out", str(tmp_path), "--seeds", "2", "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "Selected state over seeds: {x1, x2} x2" in out
@@ -86,6 +88,7 @@ def test_cli_missing_file(capsys):
 
 
 def _transitions(tmp_path):
+    pytest.importorskip("gymnasium")
     from icp_rl.rl import TransitionTable
     from icp_rl.rl.adapters import collect_transitions
     from icp_rl.rl.envs import paper_linear_family
@@ -96,6 +99,7 @@ def _transitions(tmp_path):
 
 
 def test_cli_select_state_parquet_and_npz(tmp_path, capsys):
+    pytest.importorskip("pyarrow")
     table = _transitions(tmp_path)
     df = table.to_dataframe()
     df = df.rename(columns={n: f"obs_{n}" for n in table.state_names})

@@ -10,6 +10,12 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 FILES = sorted((ROOT / "docs").glob("*.md")) + [ROOT / "README.md"]
 BLOCK = re.compile(r"```python\n(.*?)```", re.S)
+# Blocks that import an optional extra run only where it is installed.
+OPTIONAL = {r"\bimport gymnasium\b": "gymnasium",
+            r"\bfrom stable_baselines3\b": "stable_baselines3",
+            r"\bicp_rl\.rl\.envs\b": "gymnasium", r"\bcollect_transitions\(": "gymnasium",
+            r"\b(import|from) torch\b": "torch", r"\bicp_rl\.abstractions\.neural\b": "torch",
+            r"\b(import|from) minari\b": "minari"}
 
 
 def blocks():
@@ -20,5 +26,10 @@ def blocks():
 
 @pytest.mark.parametrize("code", list(blocks()))
 def test_code_block_runs(code, tmp_path, monkeypatch):
+    import importlib.util
+
+    for marker, module in OPTIONAL.items():
+        if re.search(marker, code) and importlib.util.find_spec(module) is None:
+            pytest.skip(f"needs {module}")
     monkeypatch.chdir(tmp_path)
     exec(compile(code, "<doc>", "exec"), {"__name__": "__doc_example__"})
