@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-fast test-core lint bench bench-quick clean
+.PHONY: demo test test-fast test-core lint docs bench bench-quick clean
 BENCH := .venv-bench
 
 $(BIN)/python:
@@ -15,7 +15,7 @@ $(BIN)/python:
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e ".[dev,plot,rl,io,minari,neural]" \
+	$(BIN)/python -m pip install --quiet -e ".[dev,plot,rl,io,minari,neural,docs]" \
 		stable-baselines3==2.9.2
 	touch $(STAMP)
 
@@ -34,6 +34,11 @@ test: $(STAMP)
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -m "not slow"
+
+# The user documentation with the API reference, built offline into build/site.
+docs: $(STAMP)
+	$(BIN)/python -m mkdocs build --strict
+	@echo "open build/site/index.html"
 
 lint: $(STAMP)
 	$(BIN)/python -m ruff check .
