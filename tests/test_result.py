@@ -86,3 +86,19 @@ def test_model_rejection_when_mechanism_of_y_changes():
     assert np.all(result.pvalues == 1)
     assert result.causal_set == frozenset()
     assert "MODEL REJECTED" in result.summary()
+
+
+def test_plot_renders_png_including_a_rejected_model(result, tmp_path):
+    pytest.importorskip("matplotlib")
+    path = tmp_path / "icp.png"
+    result.plot(path=str(path))
+    assert path.stat().st_size > 5000
+    rng = np.random.default_rng(5)
+    env = np.repeat([0, 1], 400)
+    X = rng.normal(size=(800, 2))
+    X[:, 0] += 2.0 * env
+    y = np.where(env == 0, 1.0, -1.0) * X[:, 0] + rng.normal(size=800)
+    rejected = icp_rl.icp(X, y, env)
+    path2 = tmp_path / "rejected.png"
+    rejected.plot(path=str(path2))
+    assert path2.stat().st_size > 5000
