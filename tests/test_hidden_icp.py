@@ -4,25 +4,20 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+import r_fixtures
 
 import icp_rl
 from icp_rl.causal.hidden_icp import HiddenICPResult, hidden_icp
 
-FIXTURES = Path(__file__).parent / "fixtures" / "r_icp_more"
 RTOL = 1e-6
 
 
 def load_case(name: str):
-    data = pd.read_csv(FIXTURES / f"{name}.csv.gz", dtype={"E": str})
-    with open(FIXTURES / f"{name}.r.json") as fh:
-        ref = json.load(fh)
-    X = data[[c for c in data.columns if c.startswith("X")]]
-    return X, data["Y"].to_numpy(), data["E"].to_numpy(), ref
+    return r_fixtures.load_case("r_icp_more", name)
 
 
 @pytest.mark.parametrize("name", ["sh1", "sh2"])

@@ -3,37 +3,21 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+import r_fixtures
 from scipy import stats
 
 from icp_rl.causal.logistic_icp import classification_icp
 
-FIXTURES = Path(__file__).parent / "fixtures" / "r_icp_more"
 CASES = ["sb1", "sb2"]
 RTOL = 1e-7  # the fits replicate R's glm.fit iterations; observed agreement ~1e-12
-EPS = np.finfo(float).eps
-
-
-def assert_matches_r(ours, theirs, n_environments: int, rtol: float = RTOL) -> None:
-    """Relative agreement, except below R's cancellation floor (as in test_r_parity)."""
-    ours = np.atleast_1d(np.asarray(ours, dtype=float))
-    theirs = np.atleast_1d(np.asarray(theirs, dtype=float))
-    floor = 4 * max(n_environments - 1, 1) * EPS
-    tiny = theirs <= floor
-    assert np.all(ours[tiny] <= floor), (ours[tiny], theirs[tiny])
-    np.testing.assert_allclose(ours[~tiny], theirs[~tiny], rtol=rtol, atol=0)
 
 
 def load_case(name: str):
-    data = pd.read_csv(FIXTURES / f"{name}.csv.gz", dtype={"E": str})
-    with open(FIXTURES / f"{name}.r.json") as fh:
-        ref = json.load(fh)
-    X = data[[c for c in data.columns if c.startswith("X")]]
-    return X, data["Y"].to_numpy(), data["E"].to_numpy(), ref
+    return r_fixtures.load_case("r_icp_more", name)
 
 
 @pytest.fixture(scope="module", params=CASES)
@@ -45,55 +29,23 @@ def case(request):
 
 
 def test_environments(case):
-    result, ref = case
-    assert list(result.environments.labels) == [e["label"] for e in ref["environments"]]
-    assert list(result.environments.sizes) == [e["n"] for e in ref["environments"]]
+    r_fixtures.check_environments(*case)
 
 
 def test_every_set_pvalue(case):
-    result, ref = case
-    K = len(ref["environments"])
-    assert len(result.set_pvalues) == len(ref["tested_sets"])
-    for entry in ref["tested_sets"]:
-        s = frozenset(i - 1 for i in entry["indices"])
-        assert_matches_r(result.set_pvalues[s], entry["pvalue"], K)
-    assert_matches_r(result.set_pvalues[frozenset()], ref["empty_set_pvalue"], K)
+    r_fixtures.check_set_pvalues(*case, RTOL)
 
 
 def test_accepted_sets_estimate_and_rejection(case):
-    result, ref = case
-    expected = {frozenset(i - 1 for i in s["indices"]) for s in ref["accepted_sets"]}
-    assert set(result.accepted_sets) == expected
-    assert result.causal_names == tuple(ref["intersection"]["names"])
-    assert result.model_rejected == ref["modelReject"]
-    assert_matches_r(result.best_pvalue, ref["bestModel"], len(ref["environments"]))
-
-
-def test_per_variable_pvalues(case):
-    result, ref = case
-    expected = [ref["pvalues"][n] for n in result.feature_names]
-    assert_matches_r(result.pvalues, expected, len(ref["environments"]))
+    r_fixtures.check_decisions(*case, RTOL)
 
 
 def test_intervals_and_maximin(case):
-    result, ref = case
-    lower = [c["lower"] for c in ref["conf_int"]]
-    upper = [c["upper"] for c in ref["conf_int"]]
-    np.testing.assert_allclose(result.conf_int[:, 0], lower, rtol=RTOL, atol=1e-12)
-    np.testing.assert_allclose(result.conf_int[:, 1], upper, rtol=RTOL, atol=1e-12)
-    mm = [ref["maximin_coefficients"][n] for n in result.feature_names]
-    np.testing.assert_allclose(result.maximin, mm, rtol=RTOL, atol=1e-12)
+    r_fixtures.check_intervals(*case, RTOL)
 
 
 def test_logistic_coefficients_and_standard_errors(case):
-    result, ref = case
-    for j, name in enumerate(result.feature_names):
-        est, se = result.coefficients.for_variable(j)
-        r = ref["coefficients_in_accepted_sets"][name]
-        np.testing.assert_allclose(np.sort(est), np.sort(np.atleast_1d(r["estimate"])),
-                                   rtol=RTOL, atol=1e-12)
-        np.testing.assert_allclose(np.sort(se), np.sort(np.atleast_1d(r["std_error"])),
-                                   rtol=RTOL, atol=1e-12)
+    r_fixtures.check_coefficients(*case, RTOL)
 
 
 def test_result_serialises(case):

@@ -9,7 +9,6 @@ Buehlmann & Meinshausen; Peters, Buehlmann & Meinshausen 2016, section 5).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -17,16 +16,9 @@ import numpy as np
 from scipy import special, stats
 
 from ._validation import check_alpha, validate_icp_data
-from .result import EnvironmentSummary
+from .result import EnvironmentSummary, _json_float
 
 __all__ = ["hidden_icp", "HiddenICPResult"]
-
-
-def _json_float(x: float) -> float | str:
-    x = float(x)
-    if math.isfinite(x):
-        return x
-    return "nan" if math.isnan(x) else ("inf" if x > 0 else "-inf")
 
 
 @dataclass(frozen=True)
