@@ -38,10 +38,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _causalicp_runner import causalicp_set_pvalue, make_problem, run_causalicp
+from _results import write_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-START, END = "<!-- icp_speed:start -->", "<!-- icp_speed:end -->"
 FULL = dict(compare=(12, 3, 1000), big=(20, 5, 200_000),
             scaling=(8, 3, (10_000, 30_000, 100_000, 300_000, 1_000_000)),
             wide=(200, 3, 10_000, 10))
@@ -290,22 +292,6 @@ def bench_scaling(args, sizes):
 
 
 # -------------------------------------------------------------------------------- main
-def write_section(path, text):
-    path = Path(path)
-    block = f"{START}\n{text}\n{END}"
-    if not path.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(f"# Benchmark results\n\n{block}\n")
-        return
-    old = path.read_text()
-    i, j = old.find(START), old.find(END)
-    if i >= 0 and j > i:
-        new = old[:i] + block + old[j + len(END):]
-    else:
-        new = old.rstrip("\n") + "\n\n" + block + "\n"
-    path.write_text(new)
-
-
 def main(argv=None):
     args = parse_args(argv)
     if args.child:
@@ -331,7 +317,7 @@ def main(argv=None):
     text = "\n".join(parts)
     print(text)
     if args.out != "-":
-        write_section(args.out, text)
+        write_section("icp_speed", text, Path(args.out))
         print(f"[icp_speed] wrote {args.out}", file=sys.stderr)
 
 

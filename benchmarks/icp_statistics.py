@@ -39,6 +39,9 @@ from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _results import write_section  # noqa: E402
 from scipy import stats
 from tqdm import tqdm
 
@@ -46,7 +49,6 @@ import icp_rl
 from icp_rl.causal.scm import intervened_variables, random_environments, random_scm
 
 ROOT = Path(__file__).resolve().parent.parent
-START, END = "<!-- icp_statistics:start -->", "<!-- icp_statistics:end -->"
 TESTS = ("approximate", "exact")
 DEGREE = 2.0  # expected neighbours per node of the random DAG
 KINDS = ("shift", "do")
@@ -308,22 +310,6 @@ def plot(results, args, sweeps):
     return paths
 
 
-def write_section(path, text):
-    path = Path(path)
-    block = f"{START}\n{text}\n{END}"
-    if not path.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(f"# Benchmark results\n\n{block}\n")
-        return
-    old = path.read_text()
-    i, j = old.find(START), old.find(END)
-    if i >= 0 and j > i:
-        new = old[:i] + block + old[j + len(END):]
-    else:
-        new = old.rstrip("\n") + "\n\n" + block + "\n"
-    path.write_text(new)
-
-
 # -------------------------------------------------------------------------------- main
 def main(argv=None):
     args = parse_args(argv)
@@ -390,7 +376,7 @@ def main(argv=None):
     text = "\n".join(md)
     print(text)
     if args.out != "-":
-        write_section(args.out, text)
+        write_section("icp_statistics", text, Path(args.out))
         print(f"[icp_statistics] wrote {args.out}", file=sys.stderr)
     if args.json:
         Path(args.json).write_text(json.dumps(
