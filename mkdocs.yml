@@ -9,6 +9,7 @@ nav:
   - Linear ICP: icp.md
   - More ICP: icp_more.md
   - Reinforcement learning: rl.md
+  - Neural MISA: neural.md
   - Command line: cli.md
   - API reference: api.md
 plugins:
