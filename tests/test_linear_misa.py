@@ -113,3 +113,20 @@ def test_no_false_ancestors_under_the_null():
                                             alpha=0.05)
         wrong += 2 in result.state_indices
     assert wrong <= 13
+
+
+def test_high_dimensional_state_with_preselection():
+    """30 state dimensions (27 irrelevant random walks): preselection keeps ICP feasible."""
+    rng = np.random.default_rng(7)
+    tables = []
+    for e, scale in enumerate([0.5, 1.0, 2.0]):
+        base = paper_like_tables(seed=20 + e, scales=(scale,))[0]
+        extra = rng.normal(size=(len(base), 27)) * scale
+        obs = np.column_stack([base.observations, extra])
+        nxt = np.column_stack([base.next_observations, extra + scale * rng.normal(
+            size=extra.shape)])
+        tables.append(TransitionTable(obs, base.actions, base.rewards, nxt, environment=e))
+    result = icp_rl.select_causal_state(tables, preselection="lasso", max_preselected=6)
+    assert result.state_names == ("x1", "x2")
+    assert result.alpha_per_test == pytest.approx(0.05 / 30)
+    assert len(result.per_target["reward"].preselected) <= 6

@@ -81,6 +81,8 @@ def select_causal_state(
     actions: str = "covariate",
     every: int = 1,
     progress: bool | None = None,
+    preselection: str | None = None,
+    max_preselected: int = 8,
 ) -> CausalStateResult:
     """Select the causal state variables of the reward (linear MISA, Algorithm 1).
 
@@ -109,6 +111,10 @@ def select_causal_state(
         Keep every ``every``-th transition of each episode first (thinning weakens the
         serial dependence of transitions, which the tests assume away).
     progress : bool, optional
+    preselection : {None, "lasso", "stability", "boosting"}, optional
+        For high-dimensional states: each ICP call first preselects ``max_preselected``
+        candidate state variables (see :func:`icp_rl.icp`).
+    max_preselected : int, default 8
 
     Returns
     -------
@@ -182,7 +188,9 @@ def select_causal_state(
             notes.append(f"{target} is constant in the data: it has no parents to find")
             continue
         result = icp(Xdf, y, table.environment, alpha=alpha_per_test, test=test,
-                     max_set_size=max_set_size, progress=progress, covariates=covariates)
+                     max_set_size=max_set_size, progress=progress, covariates=covariates,
+                     preselection=preselection, max_preselected=max_preselected,
+                     family="gaussian")
         per_target[target] = result
         if result.model_rejected:
             notes.append(f"the linear invariant model was rejected for {target}: no set is "

@@ -33,6 +33,8 @@ class ICP(SelectorMixin, BaseEstimator):
     gof : float, optional
     stop_if_empty : bool, default False
     progress : bool, default False
+    preselection : {None, "lasso", "stability", "boosting"}, default None
+    max_preselected : int, default 8
 
     Attributes
     ----------
@@ -66,13 +68,15 @@ class ICP(SelectorMixin, BaseEstimator):
     """
 
     def __init__(self, alpha=0.05, test="approximate", max_set_size=None, gof=None,
-                 stop_if_empty=False, progress=False):
+                 stop_if_empty=False, progress=False, preselection=None, max_preselected=8):
         self.alpha = alpha
         self.test = test
         self.max_set_size = max_set_size
         self.gof = gof
         self.stop_if_empty = stop_if_empty
         self.progress = progress
+        self.preselection = preselection
+        self.max_preselected = max_preselected
 
     def fit(self, X, y, environments=None):
         """Run ICP of ``y`` on ``X`` across ``environments`` (one label per row)."""
@@ -96,7 +100,8 @@ class ICP(SelectorMixin, BaseEstimator):
             Xf = pd.DataFrame(X, columns=[str(c) for c in feature_names])
         result = icp(Xf, y, environments, alpha=self.alpha, test=self.test,
                      max_set_size=self.max_set_size, gof=self.gof,
-                     stop_if_empty=self.stop_if_empty, progress=self.progress)
+                     stop_if_empty=self.stop_if_empty, progress=self.progress,
+                     preselection=self.preselection, max_preselected=self.max_preselected)
         self.result_ = result
         self.causal_set_ = result.causal_set
         self.accepted_sets_ = result.accepted_sets
