@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet torch==2.13.0
 	$(BIN)/python -m pip install --quiet -e ".[dev,plot,rl,io,minari,neural,docs]" \
-		stable-baselines3==2.9.2
+		stable-baselines3==2.9.2 torchrl==0.15.0
 	touch $(STAMP)
 
 # The core without the optional extras (no torch, gymnasium, minari): what must still pass.
