@@ -5,6 +5,8 @@
 * :mod:`~icp_rl.rl.envs.wrappers`: spurious, environment-specific observation dimensions.
 * :mod:`~icp_rl.rl.envs.families`: classic-control environments that differ in a physical
   parameter.
+* :mod:`~icp_rl.rl.envs.rich`: pixel observations with an environment-specific background
+  colour (rendering classic-control tasks needs pygame).
 """
 
 from .families import cartpole_family, mountain_car_family, pendulum_family
@@ -17,13 +19,17 @@ from .linear import (
     paper_linear_test_env,
     transition_matrix_from_edges,
 )
+from .rich import RichObservationWrapper, area_resize, background_family
 from .wrappers import SpuriousCorrelationWrapper
 
 __all__ = [
     "PAPER_TRAIN_NOISE_MULTIPLIERS",
     "LinearBlockMDP",
     "LinearBlockMDPConfig",
+    "RichObservationWrapper",
     "SpuriousCorrelationWrapper",
+    "area_resize",
+    "background_family",
     "cartpole_family",
     "mountain_car_family",
     "paper_linear_config",
