@@ -204,8 +204,12 @@ def icp(
 
 
 def _is_binary(y: object) -> bool:
+    """Whether y has exactly two distinct values (cheap exit for continuous y)."""
     try:
-        values = pd.unique(pd.Series(np.asarray(y).ravel()).dropna())
+        arr = np.asarray(y).ravel()
+        if arr.dtype.kind in "biuf" and arr.size > 1000 and len(np.unique(arr[:1000])) > 2:
+            return False
+        values = pd.unique(pd.Series(arr).dropna())
     except (TypeError, ValueError):
         return False
     return len(values) == 2

@@ -69,18 +69,22 @@ class Moments:
     @classmethod
     def _from_columns(cls, X: np.ndarray, y: np.ndarray, n: int, p: int) -> Moments:
         out = cls.empty(p + 1)
-        shifted = np.empty((min(n, _CHUNK_ROWS), p + 1))
+        shifted = np.empty((min(n, _CHUNK_ROWS), p))
         for start in range(0, n, _CHUNK_ROWS):
             Xb = X[start:start + _CHUNK_ROWS]
             yb = y[start:start + _CHUNK_ROWS]
             m = len(yb)
             S = shifted[:m]
-            origin = np.append(Xb[0], yb[0])
-            np.subtract(Xb, origin[:p], out=S[:, :p])
-            np.subtract(yb, origin[p], out=S[:, p])
-            u = np.ones(m) @ S
-            comoment = S.T @ S - np.outer(u, u) / m
+            np.subtract(Xb, Xb[0], out=S)  # contiguous: one fast pass
+            ys = yb - yb[0]
+            G = np.empty((p + 1, p + 1))
+            G[:p, :p] = S.T @ S
+            G[:p, p] = G[p, :p] = ys @ S
+            G[p, p] = ys @ ys
+            u = np.append(np.ones(m) @ S, ys.sum())
+            comoment = G - np.outer(u, u) / m
             comoment = (comoment + comoment.T) / 2.0
+            origin = np.append(Xb[0], yb[0])
             out = out.merge(cls(m, origin + u / m, comoment))
         return out
 
