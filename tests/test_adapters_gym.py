@@ -11,7 +11,7 @@ from types import SimpleNamespace  # noqa: E402
 
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
-from test_adapters import (  # noqa: E402  (stand-ins and helpers)
+from adapter_fakes import (  # noqa: E402  (stand-ins and helpers)
     FakeSB3Buffer,
     FakeTianshouBuffer,
     FakeTorchRLBuffer,
