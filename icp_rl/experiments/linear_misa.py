@@ -15,7 +15,6 @@ are indexed by name, not by position.
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -211,9 +210,3 @@ def format_report(result: LinearExperimentResult, plot_path: str | None = None,
     if plot_path:
         lines += ["", f"![linear MISA generalisation]({plot_path})"]
     return "\n".join(lines)
-
-
-def _config_from(values: Sequence[float] | None, **kw) -> LinearExperimentConfig:
-    base = LinearExperimentConfig(**kw)
-    return base if values is None else LinearExperimentConfig(
-        **{**asdict(base), "test_values": tuple(values)})
