@@ -12,28 +12,11 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
-
-# --------------------------------------------------------------------------- helpers
-from adapter_fakes import (  # noqa: F401
-    FakeSB3Buffer,
-    FakeTensor,
-    FakeTensorDict,
-    FakeTianshouBuffer,
-    FakeTorchRLBuffer,
-    FakeTorchRLStorage,
+from adapter_fakes import (
     check_accounting,
     check_chained,
-    check_contiguous_episodes,
     d4rl_data,
-    damping,
-    expected_stream,
-    fill_sb3,
-    fill_tianshou,
     frame,
-    minari_episode,
-    pseudo_random_cartpole,
-    simulate,
-    torchrl_arrays,
 )
 from hypothesis import given, settings
 from hypothesis import strategies as st

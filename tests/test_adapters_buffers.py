@@ -1,32 +1,24 @@
 """Adapters for SB3, Tianshou, TorchRL and Minari layouts (stand-ins of the real buffers)."""
 
-
 from __future__ import annotations
 
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
-
-# --------------------------------------------------------------------------- helpers
-from adapter_fakes import (  # noqa: F401
+from adapter_fakes import (
     FakeSB3Buffer,
     FakeTensor,
     FakeTensorDict,
     FakeTianshouBuffer,
     FakeTorchRLBuffer,
-    FakeTorchRLStorage,
     check_accounting,
     check_chained,
     check_contiguous_episodes,
-    d4rl_data,
-    damping,
     expected_stream,
     fill_sb3,
     fill_tianshou,
-    frame,
     minari_episode,
-    pseudo_random_cartpole,
     simulate,
     torchrl_arrays,
 )
