@@ -77,3 +77,83 @@ def test_compiled_screening_gives_the_exhaustive_pvalues(monkeypatch):
     np.testing.assert_allclose(fast, slow, rtol=1e-9, atol=0)
     monkeypatch.setattr(_kernels, "_DISABLED", True)
     np.testing.assert_allclose(approximate_pvalues(means, ss, sizes), slow, rtol=1e-12, atol=0)
+
+
+def test_padded_batches_and_thread_split_match_per_size(monkeypatch):
+    """Sets of mixed sizes in one padded batch (prefix rows reused between neighbours),
+    on one thread or split over numba's threads, give the per-size statistics."""
+    engine = engine_for(7, p=8, K=3)
+    levels = [next(combination_chunks(engine.p, s, 1 << 10)) for s in range(engine.p + 1)]
+    width = engine.p
+    padded = np.zeros((sum(map(len, levels)), width), dtype=np.int64)
+    sizes = np.concatenate([np.full(len(idx), idx.shape[1]) for idx in levels])
+    at = 0
+    for idx in levels:
+        padded[at:at + len(idx), :idx.shape[1]] = idx
+        at += len(idx)
+    outputs = []
+    for parallel_min in (1 << 30, 1):  # serial, then split over threads
+        monkeypatch.setattr(_kernels, "PARALLEL_MIN", parallel_min)
+        outputs.append(_kernels.gram_statistics(engine.G, engine.Gk, engine.dmean, padded,
+                                                ALIAS_TOLERANCE, sizes)
+                       + (_kernels.gram_inverse_diagonal(engine.G, padded, ALIAS_TOLERANCE,
+                                                         sizes),))
+    for a, b in zip(*outputs):
+        np.testing.assert_array_equal(a, b)  # same arithmetic, whichever thread
+    beta, kept, rss, min_pivot, means, ss, inv = outputs[0]
+    at = 0
+    for idx in levels:
+        B, s = idx.shape
+        part = slice(at, at + B)
+        at += B
+        ref_beta, ref_kept, ref_rss, L, _ = engine._gram_fit(engine.G, idx)
+        ref_means, ref_ss = engine.residual_moments(idx, ref_beta)
+        np.testing.assert_array_equal(kept[part, :s], ref_kept)
+        assert not kept[part, s:].any() and not beta[part, s:].any()
+        np.testing.assert_allclose(beta[part, :s], ref_beta, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(rss[part], ref_rss, rtol=1e-10, atol=1e-14)
+        np.testing.assert_allclose(means[part], ref_means, rtol=1e-10, atol=1e-13)
+        np.testing.assert_allclose(ss[part], ref_ss, rtol=1e-9, atol=1e-13)
+        if s:
+            np.testing.assert_allclose(inv[part, :s], inverse_diagonal(L, ref_kept),
+                                       rtol=1e-9)
+
+
+def test_prefix_reuse_matches_a_fresh_factor_per_set():
+    """Rows in an order with long shared prefixes and with none give identical fits."""
+    engine = engine_for(8, p=9, K=3)
+    idx = next(combination_chunks(engine.p, 5, 1 << 10))
+    shuffled = idx[np.random.default_rng(0).permutation(len(idx))]
+    reused = _kernels.gram_statistics(engine.G, engine.Gk, engine.dmean, idx,
+                                      ALIAS_TOLERANCE)
+    order = {tuple(r): i for i, r in enumerate(idx.tolist())}
+    back = np.array([order[tuple(r)] for r in shuffled.tolist()])
+    fresh = _kernels.gram_statistics(engine.G, engine.Gk, engine.dmean, shuffled,
+                                     ALIAS_TOLERANCE)
+    for a, b in zip(reused, fresh):
+        np.testing.assert_allclose(a[back], b, rtol=1e-12, atol=1e-15)
+
+
+def test_whole_lattice_pass_gives_the_per_level_search(monkeypatch):
+    """Small searches run every set in one compiled pass; the result is the per-level
+    search's, refits from the rows included."""
+    from icp_rl.causal import linear_icp
+
+    rng = np.random.default_rng(9)
+    env = np.repeat([0, 1, 2], 300)
+    X = rng.normal(size=(900, 8)) + (env[:, None] == 2)
+    y = X[:, 0] - X[:, 1] + rng.normal(size=900)
+    X[:, 7] = y + rng.normal(size=900) * (1 + env)
+    X[:, 6] = X[:, 1] + 1e-8 * rng.normal(size=900)  # ill-conditioned: refitted by QR
+    Z = rng.normal(size=(900, 1))
+    for kwargs in ({}, {"covariates": Z}, {"max_set_size": 3}):
+        batched = icp_rl.icp(X, y, env, alpha=0.05, **kwargs)
+        monkeypatch.setattr(linear_icp, "LATTICE_MAX", 0)
+        levels = icp_rl.icp(X, y, env, alpha=0.05, **kwargs)
+        monkeypatch.undo()
+        assert set(batched.accepted_sets) == set(levels.accepted_sets)
+        assert batched.causal_set == levels.causal_set
+        for S, p in levels.set_pvalues.items():
+            assert batched.set_pvalues[S] == pytest.approx(p, rel=1e-9, abs=1e-300)
+        np.testing.assert_allclose(batched.conf_int, levels.conf_int, rtol=1e-9, atol=1e-12)
+        assert batched.notes == levels.notes

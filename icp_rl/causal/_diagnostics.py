@@ -7,7 +7,10 @@ import numpy as np
 from ._engine import LinearEngine
 from .moments import power_of_two_scale
 
-__all__ = ["row_residuals", "conditioning_notes", "heavy_tail_note"]
+__all__ = ["row_residuals", "conditioning_notes", "heavy_tail_note", "NOTE_ROWS"]
+
+#: The heavy-tail note reads at most this many (evenly spaced) rows.
+NOTE_ROWS = 1 << 15
 
 
 def row_residuals(X: np.ndarray, y: np.ndarray, cols: np.ndarray, coef: np.ndarray) -> np.ndarray:
@@ -48,9 +51,15 @@ def heavy_tail_note(engine: LinearEngine, rows, best: np.ndarray) -> tuple[str, 
 
     The F-test of variances holds its level only for normal residuals; a skewness or
     excess kurtosis beyond both a practical size (0.5, 1) and four standard errors
-    (``sqrt(6/n)``, ``sqrt(24/n)``) is reported.
+    (``sqrt(6/n)``, ``sqrt(24/n)``) is reported. Beyond ``NOTE_ROWS`` rows the moments
+    are computed on evenly spaced rows (at most ``NOTE_ROWS``): their standard errors are
+    then below 0.014 and 0.03, far below the practical sizes, and the note costs no pass
+    over a large table.
     """
     X, y, _ = rows
+    if len(y) > NOTE_ROWS:  # evenly spaced rows: the moments' standard errors stay < 0.03
+        step = -(-len(y) // NOTE_ROWS)
+        X, y = X[::step], y[::step]
     full = best[None, :]
     coef, _, _ = engine.coefficients(full, engine.pooled_fit(full))
     r = row_residuals(X, y, full[0], coef[0])

@@ -208,6 +208,45 @@ class LinearEngine:
             means[fit.refit], ss[fit.refit] = m2, s2
         return fit, means, ss
 
+    def pooled_statistics_levels(
+        self, levels: list[np.ndarray]
+    ) -> list[tuple[PooledFit, np.ndarray, np.ndarray]]:
+        """``pooled_statistics`` of several batches (each ``(B_i, s_i)``) in one compiled
+        pass (needs the compiled kernels): the sets are padded to the largest size, fitted
+        together, then split back; refits from the rows are done per batch as usual.
+        For small searches, where per-batch overheads would dominate."""
+        if not levels:
+            return []
+        width = max(idx.shape[1] for idx in levels)
+        total = sum(len(idx) for idx in levels)
+        padded = np.zeros((total, width), dtype=np.int64)
+        sizes = np.empty(total, dtype=np.int64)
+        at = 0
+        for idx in levels:
+            padded[at:at + len(idx), :idx.shape[1]] = idx
+            sizes[at:at + len(idx)] = idx.shape[1]
+            at += len(idx)
+        beta, kept, rss, min_pivot, means, ss = _kernels.gram_statistics(
+            self.G, self.Gk, self.dmean, padded, ALIAS_TOLERANCE, sizes)
+        bad = self._unreliable(beta, rss, min_pivot, self.G[-1, -1])
+        out = []
+        at = 0
+        for idx in levels:
+            B, s = idx.shape
+            part = slice(at, at + B)
+            at += B
+            gram = (beta[part, :s], kept[part, :s], rss[part], None, bad[part])
+            fit = self._fit(self.G, idx, None, gram)
+            self._count(fit, idx)
+            m, q = means[part], ss[part]
+            if fit.refit.any():
+                m, q = m.copy(), q.copy()
+                m2, q2 = self.residual_moments(idx[fit.refit], fit.beta[fit.refit],
+                                               np.ones(int(fit.refit.sum()), dtype=bool))
+                m[fit.refit], q[fit.refit] = m2, q2
+            out.append((fit, m, q))
+        return out
+
     def _rest_grams(self) -> list[np.ndarray]:
         if self._rest_G is None:
             outer = self.unit[:, None] * self.unit[None, :]

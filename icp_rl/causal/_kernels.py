@@ -18,7 +18,7 @@ import os
 import numpy as np
 
 __all__ = ["available", "gram_statistics", "gram_inverse_diagonal", "screen_statistics",
-           "MIN_SETS"]
+           "MIN_SETS", "PARALLEL_MIN"]
 
 #: Batches smaller than this stay on the numpy path (compilation is cached on disk, but a
 #: small search gains nothing).
@@ -35,47 +35,67 @@ def available() -> bool:
 def _kernels():
     global _compiled
     if _compiled is None:
-        from . import _kernels_numba
+        from . import _kernels_numba as k
 
-        _compiled = (_kernels_numba.statistics, _kernels_numba.inverse_diagonal,
-                     _kernels_numba.screen)
+        _compiled = {"statistics": (k.statistics, k.statistics_serial),
+                     "inverse_diagonal": (k.inverse_diagonal, k.inverse_diagonal_serial),
+                     "screen": (k.screen, k.screen_serial)}
     return _compiled
 
 
-def _n_chunks(B: int) -> int:
+#: Batches with fewer sets than this run on the calling thread: waking numba's threads
+#: costs more than the arithmetic (and much more when another process is busy).
+PARALLEL_MIN = 16384
+
+
+def _run(name: str, B: int, *args) -> None:
+    parallel, serial = _kernels()[name]
+    if B < PARALLEL_MIN:
+        serial(*args[:-1], *args[-1])
+        return
     import numba
 
-    return max(1, min(B, 8 * numba.get_num_threads()))
+    n_chunks = max(1, min(B, 8 * numba.get_num_threads()))
+    parallel(*args[:-1], n_chunks, *args[-1])
+
+
+def _sizes(idx: np.ndarray, sizes: np.ndarray | None) -> np.ndarray:
+    if sizes is None:
+        return np.full(len(idx), idx.shape[1], dtype=np.int64)
+    return np.ascontiguousarray(sizes, dtype=np.int64)
 
 
 def gram_statistics(G: np.ndarray, Gk: np.ndarray, dmean: np.ndarray, idx: np.ndarray,
-                    tol: float):
+                    tol: float, sizes: np.ndarray | None = None):
     """Fits and per-environment residual statistics of a batch of sets.
 
-    Returns ``beta (B, s)``, ``kept (B, s)``, ``rss (B,)``, ``min_pivot (B,)``, ``means
-    (B, K)`` and ``ss (B, K)``, as the numpy engine computes them.
+    ``idx`` is ``(B, m)``; with ``sizes`` the set in row ``b`` is ``idx[b, :sizes[b]]``
+    (the rest of the row is padding), else every row is a set of ``m`` columns. Sets in
+    lexicographic order share their common prefixes' factor rows. Returns ``beta (B, m)``
+    and ``kept (B, m)`` (0 / False beyond a set's size), ``rss (B,)``, ``min_pivot
+    (B,)``, ``means (B, K)`` and ``ss (B, K)``, as the numpy engine computes them.
     """
-    statistics = _kernels()[0]
-    B, s = idx.shape
+    B, m = idx.shape
     K = Gk.shape[0]
-    beta = np.empty((B, s))
-    kept = np.empty((B, s), dtype=bool)
+    beta = np.empty((B, m))
+    kept = np.empty((B, m), dtype=bool)
     rss = np.empty(B)
     min_pivot = np.empty(B)
     means = np.empty((B, K))
     ss = np.empty((B, K))
-    statistics(np.ascontiguousarray(G), np.ascontiguousarray(Gk), np.ascontiguousarray(dmean),
-               np.ascontiguousarray(idx, dtype=np.int64), float(tol), _n_chunks(B), beta, kept,
-               rss, min_pivot, means, ss)
+    _run("statistics", B, np.ascontiguousarray(G), np.ascontiguousarray(Gk),
+         np.ascontiguousarray(dmean), np.ascontiguousarray(idx, dtype=np.int64),
+         _sizes(idx, sizes), float(tol), (beta, kept, rss, min_pivot, means, ss))
     return beta, kept, rss, min_pivot, means, ss
 
 
-def gram_inverse_diagonal(G: np.ndarray, idx: np.ndarray, tol: float) -> np.ndarray:
-    """Diagonal of the inverse scaled Gram block of each set's kept columns (0 if aliased)."""
-    inverse_diagonal = _kernels()[1]
+def gram_inverse_diagonal(G: np.ndarray, idx: np.ndarray, tol: float,
+                          sizes: np.ndarray | None = None) -> np.ndarray:
+    """Diagonal of the inverse scaled Gram block of each set's kept columns (0 if aliased
+    or beyond the set's size)."""
     out = np.empty(idx.shape)
-    inverse_diagonal(np.ascontiguousarray(G), np.ascontiguousarray(idx, dtype=np.int64),
-                     float(tol), _n_chunks(len(idx)), out)
+    _run("inverse_diagonal", len(idx), np.ascontiguousarray(G),
+         np.ascontiguousarray(idx, dtype=np.int64), _sizes(idx, sizes), float(tol), (out,))
     return out
 
 
@@ -85,7 +105,6 @@ def screen_statistics(means: np.ndarray, ss: np.ndarray, sizes: np.ndarray, min_
     B, K = means.shape
     out = [np.empty((B, K)) for _ in range(3)] + [np.empty((B, K), dtype=bool)
                                                    for _ in range(2)]
-    _kernels()[2](np.ascontiguousarray(means), np.ascontiguousarray(ss),
-                  np.ascontiguousarray(sizes, dtype=np.float64), float(min_df), _n_chunks(B),
-                  *out)
+    _run("screen", B, np.ascontiguousarray(means), np.ascontiguousarray(ss),
+         np.ascontiguousarray(sizes, dtype=np.float64), float(min_df), tuple(out))
     return tuple(out)

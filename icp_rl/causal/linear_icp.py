@@ -3,16 +3,19 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import sys
 from collections.abc import Callable, Sequence
+from math import comb
 from numbers import Integral
 
 import numpy as np
 import pandas as pd
-from scipy import stats
+from scipy import special
 from tqdm.auto import tqdm
 
 from .._progress import show_progress
+from . import _kernels
 from ._diagnostics import conditioning_notes, heavy_tail_note, row_residuals
 from ._engine import LinearEngine, PooledFit
 from ._names import named_columns
@@ -235,7 +238,12 @@ def _is_binary(y: object) -> bool:
     return len(values) == 2
 
 
-def _chunk_size(s: int, K: int, p: int) -> int:
+def _chunk_size(s: int, K: int, p: int, compiled: bool = False) -> int:
+    """Sets per batch: ~32 MB of temporaries on the numpy path (s x s blocks per set);
+    the compiled kernels keep O(s + K) per set, so their batches are larger (and then
+    split over numba's threads)."""
+    if compiled:
+        return 1 << 16
     per_set = 8 * (K * max(s * s, p) + 4 * s * s + 8 * K * K + 16)
     return int(max(256, min(1 << 15, (32 << 20) // per_set)))
 
@@ -325,9 +333,15 @@ def icp_from_moments(
     # The search is thousands of small BLAS calls: one BLAS thread each (a second thread
     # only adds wake-ups, and halves the speed when another process is busy).
     limits = _single_blas_thread()
+    compiled = test_spec == "approximate" and _kernels.available()
+    batched = (_lattice_pvalues(engine, p, m, c, sizes)
+               if total <= LATTICE_MAX and test_spec == "approximate" and not stop_if_empty
+               and _kernels.available() else None)
     try:
         for s in range(m + 1):
-            for idx in combination_chunks(p, s, _chunk_size(s + c, K, p + c)):
+            chunks = ((batched[s][0],) if batched is not None
+                      else combination_chunks(p, s, _chunk_size(s + c, K, p + c, compiled)))
+            for idx in chunks:
                 if stop_if_empty and len(accepted) and s:
                     # Accepting a superset of the current intersection cannot change the
                     # estimate: skip those sets.
@@ -342,7 +356,8 @@ def icp_from_moments(
                         if not len(idx):
                             continue
                 full_idx = _with_covariates(idx, p, c)
-                pv, fit = _set_pvalues(engine, full_idx, test_spec, sizes, rows)
+                pv, fit = (batched[s][1:] if batched is not None
+                           else _set_pvalues(engine, full_idx, test_spec, sizes, rows))
                 idx_levels.append(idx)
                 pv_levels.append(pv)
                 keep = pv > alpha
@@ -390,16 +405,26 @@ def _recompute(engine: LinearEngine, levels: list[np.ndarray], p: int, c: int):
 
 def _single_blas_thread():
     """Limit BLAS to one thread until ``.unregister()`` (threadpoolctl, a dependency of
-    scikit-learn); a no-op object when it is unavailable."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover - scikit-learn always brings it
+    scikit-learn); a no-op object when it is unavailable. The controller is built once:
+    building one scans the loaded libraries (milliseconds per search otherwise)."""
+    global _BLAS_CONTROLLER
+    if _BLAS_CONTROLLER is None:
+        try:
+            from threadpoolctl import ThreadpoolController
+        except ImportError:  # pragma: no cover - scikit-learn always brings it
+            _BLAS_CONTROLLER = False
+        else:
+            _BLAS_CONTROLLER = ThreadpoolController()
+    if _BLAS_CONTROLLER is False:
         class _NoLimit:
             def unregister(self) -> None:
                 pass
 
         return _NoLimit()
-    return threadpool_limits(limits=1, user_api="blas")
+    return _BLAS_CONTROLLER.limit(limits=1, user_api="blas")
+
+
+_BLAS_CONTROLLER = None
 
 
 def _with_covariates(idx: np.ndarray, p: int, c: int) -> np.ndarray:
@@ -408,6 +433,34 @@ def _with_covariates(idx: np.ndarray, p: int, c: int) -> np.ndarray:
         return idx
     cov = np.broadcast_to(np.arange(p, p + c, dtype=idx.dtype), (len(idx), c))
     return np.concatenate([cov, idx], axis=1)
+
+
+#: Searches with at most this many sets run the approximate test on every set in one
+#: compiled pass (per-level overheads would dominate otherwise).
+LATTICE_MAX = 1 << 16
+
+
+@functools.lru_cache(maxsize=16)
+def _lattice_levels(p: int, m: int) -> tuple[np.ndarray, ...]:
+    """Every set of up to ``m`` of ``p`` columns, one read-only array per size (cached:
+    small searches are repeated, e.g. once per target in MISA)."""
+    levels = tuple(next(combination_chunks(p, s, comb(p, s))) for s in range(m + 1))
+    for idx in levels:
+        idx.setflags(write=False)
+    return levels
+
+
+def _lattice_pvalues(engine: LinearEngine, p: int, m: int, c: int, sizes: np.ndarray):
+    """Approximate-test p-values and fits of every set of up to ``m`` columns at once:
+    ``[(idx, pv, fit)]`` by set size."""
+    levels = _lattice_levels(p, m)
+    stats = engine.pooled_statistics_levels([_with_covariates(idx, p, c) for idx in levels])
+    exact = np.concatenate([engine.exact_fits(_with_covariates(idx, p, c), fit)
+                            for idx, (fit, _, _) in zip(levels, stats)])
+    pv = approximate_pvalues(np.concatenate([mk for _, mk, _ in stats]),
+                             np.concatenate([q for _, _, q in stats]), sizes, exact)
+    bounds = np.cumsum([0] + [len(idx) for idx in levels])
+    return [(idx, pv[bounds[s]:bounds[s + 1]], stats[s][0]) for s, idx in enumerate(levels)]
 
 
 def _set_pvalues(engine: LinearEngine, idx: np.ndarray, test_spec, sizes: np.ndarray,
@@ -451,7 +504,7 @@ class _Accepted:
         # recompute(idx_levels) -> (estimate_levels, std_error_levels, intercept): with it,
         # the per-set coefficients are not stored but recomputed when first read.
         self.recompute = recompute
-        self.z = stats.norm.ppf(1.0 - alpha / 4.0)
+        self.z = float(special.ndtri(1.0 - alpha / 4.0))  # stats.norm.ppf, 1 ms cheaper
         self.index_chunks: list[np.ndarray] = []
         self.estimate: list[np.ndarray] = []  # (B, s) per chunk
         self.std_error: list[np.ndarray] = []
