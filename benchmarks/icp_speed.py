@@ -1,12 +1,16 @@
 """ICP speed benchmark: `icp_rl.icp` against Python's `causalicp` 0.1.1, on the same data.
 
-Three measurements, one run:
+Measurements, one run:
 
 1. compare: p = 12 predictors, 3 environments x 1000 rows, all 4096 sets. icp_rl best of
    `--repeats`, causalicp once; time ratio; are the accepted sets and estimates identical?
 2. big:     p = 20, all 1,048,576 sets, 5 environments, 200,000 rows. icp_rl wall time and
    peak RSS of a child process that runs only that call (target: < 10 s, < 1 GiB).
    causalicp is skipped here: at its per-set speed it would need hours.
+2b. engine: p = 16 and 20 on the numpy engine and the compiled kernels, each next to the
+   floor (one batched Cholesky of 2^p 10x10 matrices) in the same run.
+2c. huge:  p = 24, all 16.8 million sets, in a child process (target < 60 s), next to the
+   floor (batched Cholesky in slices of 2^20).
 3. scaling: p = 8, 3 environments, n = 1e4 .. 1e6 rows. icp_rl time next to one BLAS
    pass `Z.T @ Z` over the same data (Z = [X, y]); fitted seconds-per-row slopes compared.
 
@@ -45,9 +49,11 @@ from _results import write_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 FULL = dict(compare=(12, 3, 1000), big=(20, 5, 200_000), engine=((16, 20), 5, 200_000),
+            huge=(24, 5, 200_000),
             scaling=(8, 3, (10_000, 30_000, 100_000, 300_000, 1_000_000)),
             wide=(200, 3, 10_000, 10))
 QUICK = dict(compare=(10, 3, 500), big=(14, 5, 50_000), engine=((12, 16), 5, 50_000),
+             huge=(18, 5, 50_000),
              scaling=(8, 3, (10_000, 30_000, 100_000, 300_000)),
              wide=(100, 3, 3_000, 10))
 
@@ -57,7 +63,7 @@ def parse_args(argv=None):
     ap.add_argument("--quick", action="store_true", help="smaller sizes, under a minute")
     ap.add_argument("--no-causalicp", action="store_true", help="skip the causalicp runs")
     ap.add_argument("--no-icp-rl", action="store_true", help="skip icp_rl (debugging)")
-    ap.add_argument("--only", choices=("compare", "big", "engine", "scaling", "wide"),
+    ap.add_argument("--only", choices=("compare", "big", "engine", "huge", "scaling", "wide"),
                     action="append",
                     help="run only these measurements (repeatable)")
     ap.add_argument("--out", default=None,
@@ -196,12 +202,9 @@ def child(args):
                       "parents": sorted(prob.parents)}))
 
 
-def bench_big(args, sizes):
-    p, K, n = sizes
-    head = (f"### icp_rl alone: p = {p}, all {2**p:,} sets, {K} environments, "
-            f"{n:,} rows in all")
-    if args.no_icp_rl:
-        return head + "\n\nskipped (`--no-icp-rl`)."
+def run_child(args, p: int, K: int, n: int):
+    """One icp call in a fresh interpreter: (its JSON report, peak RSS MiB, RSS before the
+    call MiB, wall seconds of the child), or None if it failed."""
     cmd = [sys.executable, str(Path(__file__).resolve()), "--child", str(p), str(K), str(n),
            str(args.seed), "--alpha", str(args.alpha)]
     t0 = time.perf_counter()
@@ -210,12 +213,22 @@ def bench_big(args, sizes):
     proc.stdout.close()
     # wait4 gives this child's own rusage; ru_maxrss is its peak RSS in KiB on Linux.
     _, status, usage = os.wait4(proc.pid, 0)
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    wall = time.perf_counter() - t0
-    if proc.returncode != 0:
-        return head + f"\n\nchild process failed with exit code {proc.returncode}."
+    if os.waitstatus_to_exitcode(status) != 0:
+        return None
     r = json.loads(out.strip().splitlines()[-1])
-    peak_mib, base_mib = usage.ru_maxrss / 1024, r["rss_before_kib"] / 1024
+    return r, usage.ru_maxrss / 1024, r["rss_before_kib"] / 1024, time.perf_counter() - t0
+
+
+def bench_big(args, sizes):
+    p, K, n = sizes
+    head = (f"### icp_rl alone: p = {p}, all {2**p:,} sets, {K} environments, "
+            f"{n:,} rows in all")
+    if args.no_icp_rl:
+        return head + "\n\nskipped (`--no-icp-rl`)."
+    got = run_child(args, p, K, n)
+    if got is None:
+        return head + "\n\nchild process failed."
+    r, peak_mib, base_mib, wall = got
     ok_t, ok_m = r["seconds"] < 10, peak_mib < 1024
     return "\n".join([head, "", table(
         ["icp call", "peak RSS (child)", "RSS before call", "child wall (incl. start-up, "
@@ -228,6 +241,38 @@ def bench_big(args, sizes):
         "this one call (`os.wait4` rusage, as `RUSAGE_CHILDREN` reports it); it includes "
         "the interpreter, numpy and the data. causalicp is not run here: it tests sets one "
         "by one in Python (about 2 ms per set at p = 12), so 2^20 sets would take hours."])
+
+
+def bench_huge(args, sizes):
+    """The largest exhaustive search of issue 13 (p = 24), with the floor in the same run:
+    the batched Cholesky of 2^p 10x10 matrices, in slices of 2^20 (one stack of 2^24 would
+    need 13 GB)."""
+    p, K, n = sizes
+    head = (f"### Largest exhaustive search: p = {p}, all {2**p:,} sets, {K} environments, "
+            f"{n:,} rows in all")
+    if args.no_icp_rl:
+        return head + "\n\nskipped (`--no-icp-rl`)."
+    slice_p = min(p, 20)
+    A = np.random.default_rng(0).normal(size=(2**slice_p, 10, 12))
+    A = A @ A.transpose(0, 2, 1)
+    t_slice, _ = best_of(lambda A=A: np.linalg.cholesky(A), args.repeats)
+    del A
+    floor = t_slice * 2 ** (p - slice_p)
+    got = run_child(args, p, K, n)
+    if got is None:
+        return head + "\n\nchild process failed."
+    r, peak_mib, base_mib, wall = got
+    ok = r["seconds"] < 60
+    return "\n".join([head, "", table(
+        ["icp call", "floor: batched Cholesky of 2^p 10x10", "/ floor", "peak RSS (child)",
+         "RSS before call", "accepted sets", "estimate", "true parents", "target < 60 s"],
+        [[fmt_s(r["seconds"]), fmt_s(floor), f"{r['seconds'] / floor:.1f}x",
+          f"{peak_mib:.0f} MiB", f"{base_mib:.0f} MiB", f"{r['n_accepted']:,}",
+          fmt_set(r["estimate"]), fmt_set(r["parents"]), "met" if ok else "**MISSED**"]]),
+        "", f"The floor is {2 ** (p - slice_p)} x the best of {args.repeats} "
+        f"`np.linalg.cholesky` calls on a (2^{slice_p}, 10, 10) stack (same run). The icp "
+        "call runs in a child process, as above (compiled kernels when numba is installed; "
+        f"child wall {fmt_s(wall)} with start-up and data)."])
 
 
 # ------------------------------------------------------------------- 2b. engine paths
@@ -347,7 +392,7 @@ def main(argv=None):
     if args.child:
         return child(args)
     sizes = QUICK if args.quick else FULL
-    todo = args.only or ["compare", "big", "engine", "scaling", "wide"]
+    todo = args.only or ["compare", "big", "engine", "huge", "scaling", "wide"]
     exe = os.path.relpath(sys.executable)
     exe = sys.executable if exe.startswith("..") else exe
     command = shlex.join([exe, os.path.relpath(__file__)] + sys.argv[1:])
@@ -357,6 +402,7 @@ def main(argv=None):
              f"Command: `{command}` ({stamp})", "",
              table(list(info), [list(info.values())])]
     benches = {"compare": bench_compare, "big": bench_big, "engine": bench_engine,
+               "huge": bench_huge,
                "scaling": bench_scaling, "wide": bench_wide}
     for name in todo:
         t0 = time.perf_counter()
