@@ -235,10 +235,16 @@ class LinearEngine:
             B, s = idx.shape
             part = slice(at, at + B)
             at += B
+            m, q = means[part], ss[part]
+            if not bad[part].any():  # the common case: no refit, nothing to count
+                k = kept[part, :s]
+                none = np.zeros(B, dtype=bool)
+                out.append((PooledFit(beta[part, :s], k, rss[part], k.sum(axis=1), None,
+                                      none, none), m, q))
+                continue
             gram = (beta[part, :s], kept[part, :s], rss[part], None, bad[part])
             fit = self._fit(self.G, idx, None, gram)
             self._count(fit, idx)
-            m, q = means[part], ss[part]
             if fit.refit.any():
                 m, q = m.copy(), q.copy()
                 m2, q2 = self.residual_moments(idx[fit.refit], fit.beta[fit.refit],
