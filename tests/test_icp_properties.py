@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -141,3 +142,18 @@ def test_screening_on_large_environments(monkeypatch):
         assert len(fast.set_pvalues) == 128
         for S, p in fast.set_pvalues.items():
             assert p == slow.set_pvalues[S], (seed, S, p, slow.set_pvalues[S])
+
+
+@pytest.mark.parametrize("array_level_max", [1 << 23, 0])  # built by arrays / by itertools
+def test_combination_chunks_enumerate_every_set_once_in_order(monkeypatch, array_level_max):
+    import itertools
+
+    from icp_rl.causal import _subsets
+
+    monkeypatch.setattr(_subsets, "_ARRAY_LEVEL_MAX", array_level_max)
+    for p in (1, 5, 9):
+        for s in range(p + 1):
+            got = np.concatenate(list(_subsets.combination_chunks(p, s, 7)))
+            want = np.array(list(itertools.combinations(range(p), s)), dtype=np.int8)
+            assert got.dtype == np.int8
+            np.testing.assert_array_equal(got, want.reshape(len(want), s))

@@ -27,17 +27,18 @@ _ARRAY_LEVEL_MAX = 1 << 23
 def _level(p: int, s: int, dtype) -> np.ndarray:
     """All ``s``-subsets of ``range(p)`` in lexicographic order, built column by column:
     each prefix (in order) is extended by every admissible larger element in increasing
-    order, which keeps the order lexicographic."""
-    out = np.arange(p - s + 1, dtype=np.int64)[:, None]
+    order, which keeps the order lexicographic. The members are kept in ``dtype`` (a byte
+    each below 127 columns): a level of millions of sets costs a byte per member, not 8."""
+    out = np.arange(p - s + 1, dtype=dtype)[:, None]
     for k in range(1, s):
-        last = out[:, -1]
+        last = out[:, -1].astype(np.int64)
         stop = p - s + k  # the largest element position k may hold
         counts = stop - last
         rows = np.repeat(np.arange(len(out)), counts)
         start = np.repeat(np.cumsum(counts) - counts, counts)
-        nxt = last[rows] + 1 + (np.arange(len(rows)) - start)
+        nxt = (last[rows] + 1 + (np.arange(len(rows)) - start)).astype(dtype)
         out = np.column_stack([out[rows], nxt])
-    return out.astype(dtype)
+    return out
 
 
 def combination_chunks(p: int, s: int, chunk: int) -> Iterator[np.ndarray]:
