@@ -92,6 +92,7 @@ def _statistics_range(G, Gk, dmean, idx, sizes, tol, lo, hi, beta, kept, rss, mi
     ok = np.zeros(m, dtype=np.bool_)
     pm = np.ones(m)
     fs = np.zeros(m)
+    cols = np.zeros(m, dtype=np.int64)
     prev = -1
     for b in range(lo, hi):
         s = sizes[b]
@@ -103,22 +104,25 @@ def _statistics_range(G, Gk, dmean, idx, sizes, tol, lo, hi, beta, kept, rss, mi
         for j in range(s):
             beta[b, j] = bet[j]
             kept[b, j] = ok[j]
+            cols[j] = idx[b, j]
         for j in range(s, m):
             beta[b, j] = 0.0
             kept[b, j] = False
+        # ss_k = G_k[y, y] - 2 beta' G_k[S, y] + beta' G_k[S, S] beta, the quadratic form
+        # from the lower triangle (G_k is symmetric): half the products.
         for k in range(K):
             mk = dmean[k, p]
             q = Gk[k, p, p]
             for i in range(s):
-                ci = idx[b, i]
                 bi = bet[i]
                 if bi == 0.0:
                     continue
+                ci = cols[i]
                 mk -= dmean[k, ci] * bi
-                inner = 0.0
-                for j in range(s):
-                    inner += Gk[k, ci, idx[b, j]] * bet[j]
-                q += bi * (inner - 2.0 * Gk[k, ci, p])
+                inner = 0.5 * Gk[k, ci, ci] * bi
+                for j in range(i):
+                    inner += Gk[k, ci, cols[j]] * bet[j]
+                q += 2.0 * bi * (inner - Gk[k, ci, p])
             means[b, k] = mk
             ss[b, k] = q if q > 0.0 else 0.0
 

@@ -87,15 +87,22 @@ class SetPValues(Mapping):
     4
     """
 
-    def __init__(self, p: int, index_levels: list[np.ndarray], pvalue_levels: list[np.ndarray]):
+    def __init__(self, p: int, index_levels: list[np.ndarray], pvalue_levels: list[np.ndarray],
+                 *, consume: bool = False):
         self._p = p
-        self._levels: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        grouped: dict[int, tuple[list[np.ndarray], list[np.ndarray]]] = {}
         for idx, pv in zip(index_levels, pvalue_levels):
-            s = idx.shape[1]
-            if s in self._levels:
-                old_idx, old_pv = self._levels[s]
-                idx = np.concatenate([old_idx, idx])
-                pv = np.concatenate([old_pv, pv])
+            chunks = grouped.setdefault(idx.shape[1], ([], []))
+            chunks[0].append(idx)
+            chunks[1].append(pv)
+        if consume:  # the caller hands its chunk lists over: each size's chunks are freed
+            index_levels.clear()  # once joined, so the store's peak is one copy + a level
+            pvalue_levels.clear()
+        self._levels: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        for s in sorted(grouped):  # one copy per size, at most
+            idx_chunks, pv_chunks = grouped.pop(s)
+            idx = idx_chunks[0] if len(idx_chunks) == 1 else np.concatenate(idx_chunks)
+            pv = pv_chunks[0] if len(pv_chunks) == 1 else np.concatenate(pv_chunks)
             idx.setflags(write=False)
             pv.setflags(write=False)
             self._levels[s] = (idx, pv)
@@ -136,14 +143,15 @@ class SetPValues(Mapping):
     def max_excluding(self) -> np.ndarray:
         """For each variable j, the largest p-value among sets not containing j."""
         best = np.zeros(self._p)
+        step = 1 << 16  # chunks bound the temporaries (a level can hold millions of sets)
         for idx, pv in self.levels():
-            member = np.zeros((len(pv), self._p), dtype=bool)
-            if idx.shape[1]:
-                np.put_along_axis(member, idx.astype(np.intp), True, axis=1)
-            for start in range(0, len(pv), 1 << 16):
-                m = member[start:start + (1 << 16)]
-                v = pv[start:start + (1 << 16)]
-                best = np.maximum(best, np.where(m, -np.inf, v[:, None]).max(axis=0))
+            for start in range(0, len(pv), step):
+                block = idx[start:start + step]
+                v = pv[start:start + step]
+                member = np.zeros((len(v), self._p), dtype=bool)
+                if block.shape[1]:
+                    np.put_along_axis(member, block.astype(np.intp), True, axis=1)
+                best = np.maximum(best, np.where(member, -np.inf, v[:, None]).max(axis=0))
         return np.maximum(best, 0.0)
 
 

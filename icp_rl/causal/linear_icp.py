@@ -377,7 +377,7 @@ def icp_from_moments(
         limits.unregister()
     if skipped:
         complete = False
-    store = SetPValues(p, idx_levels, pv_levels)
+    store = SetPValues(p, idx_levels, pv_levels, consume=True)
     result = _assemble(store, accepted, alpha, gof, test_name, m, complete, feature_names,
                        labels, sizes)
     notes = conditioning_notes(engine, feature_names)
