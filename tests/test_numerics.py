@@ -236,3 +236,27 @@ def test_linear_misa_refits_ill_conditioned_sets_from_an_in_memory_table():
     direct = icp_rl.icp(obs, reward, env)
     assert direct.causal_names == ("X1", "X2")
     assert any("refitted by QR" in note for note in state.per_target["reward"].notes)
+
+
+@pytest.mark.parametrize("scale", [1.0, 3e-5, 7e40, 1e-160, 1e155])
+def test_moments_of_unscaled_and_row_scaled_chunks_agree(monkeypatch, scale):
+    """Chunks whose cross products are in range skip dividing the rows by powers of two
+    (the products are scaled afterwards); both ways give the same moments, and
+    out-of-range data (1e-160, 1e155) takes the row-scaled way."""
+    from icp_rl.causal import moments as mod
+
+    rng = np.random.default_rng(3)
+    X = scale * (rng.normal(size=(40_000, 4)) + 1e6)
+    y = scale * rng.standard_t(3, size=40_000)
+    fast = mod.Moments.from_columns(X, y)
+    calls = []
+    original = mod._unscaled_block
+    monkeypatch.setattr(mod, "_unscaled_block",
+                        lambda *a: calls.append(original(*a)) or None)
+    slow = mod.Moments.from_columns(X, y)
+    assert all(c is None for c in calls) == (scale in (1e-160, 1e155))
+    # compared at one power-of-two scale (raw moments of 1e155 data overflow)
+    np.testing.assert_allclose(fast.rescaled(slow.scale).comoment, slow.comoment, rtol=1e-14,
+                               atol=0)
+    assert np.isfinite(slow.comoment).all() and slow.comoment[0, 0] > 0
+    np.testing.assert_allclose(fast.mean, slow.mean, rtol=1e-15, atol=0)

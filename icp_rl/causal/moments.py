@@ -23,6 +23,31 @@ __all__ = ["Moments", "EnvironmentMoments", "power_of_two_scale", "MomentAccumul
 _CHUNK_ROWS = 16384
 
 
+#: Unscaled cross products are used when every column's sum of squares lies in this range
+#: (no product over- or underflows), else the rows are divided by powers of two first.
+_SAFE_SS = (2.0 ** -900, 2.0 ** 900)
+
+
+def _unscaled_block(S: np.ndarray, ys: np.ndarray, m: int, p: int):
+    """Cross products of a shifted chunk ``[S, ys]`` without dividing the rows first:
+    ``(comoment / scale scale', column sums / scale, scale)`` with power-of-two scales from
+    the columns' root mean squares (exact), or None when a sum of squares is out of the
+    safe range (then the caller scales the rows before multiplying, as for 1e-160 or
+    1e155 data). Saves a pass over the rows and the slow column-wise reductions."""
+    G = np.empty((p + 1, p + 1))
+    G[:p, :p] = S.T @ S
+    G[:p, p] = G[p, :p] = ys @ S
+    G[p, p] = ys @ ys
+    d = np.diag(G)
+    if not (np.isfinite(G).all() and np.all((d == 0) | ((d > _SAFE_SS[0]) & (d < _SAFE_SS[1])))):
+        return None
+    u = np.append(np.ones(m) @ S, ys.sum())
+    comoment = G - np.outer(u, u) / m
+    comoment = (comoment + comoment.T) / 2.0
+    scale = power_of_two_scale(np.sqrt(d / m))
+    return comoment / np.outer(scale, scale), u / scale, scale
+
+
 def power_of_two_scale(magnitude: np.ndarray) -> np.ndarray:
     """Powers of two ``2**e`` with ``magnitude / 2**e`` in [0.5, 1); 1 where magnitude is 0.
 
@@ -142,6 +167,12 @@ class Moments:
             S = shifted[:m]
             np.subtract(Xb, Xb[0], out=S)  # contiguous: one fast pass
             ys = yb - yb[0]
+            fast = _unscaled_block(S, ys, m, p)
+            if fast is not None:  # products in range: scaled afterwards, exactly
+                comoment, u, scale = fast
+                origin = np.append(Xb[0], yb[0])
+                out = out.merge(cls(m, (u / m) * scale, comoment, scale, origin=origin))
+                continue
             peak = np.abs(S).max(axis=0) if p else np.zeros(0)
             scale = power_of_two_scale(np.append(peak, np.abs(ys).max()))
             S /= scale[:p]
