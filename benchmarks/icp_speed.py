@@ -22,6 +22,7 @@ Usage (causalicp lives only in the separate benchmark virtualenv, never in the p
     .venv-bench/bin/python benchmarks/icp_speed.py            # full run, writes RESULTS.md
     .venv-bench/bin/python benchmarks/icp_speed.py --quick    # < 1 min, prints only
     .venv/bin/python benchmarks/icp_speed.py --no-causalicp   # project venv, icp_rl only
+    .venv-bench/bin/python benchmarks/icp_speed.py --r        # + R's ICP, where installed
 
 The markdown goes to stdout and, with `--out` (default benchmarks/RESULTS.md for a full
 run, nothing for `--quick`), replaces the block between the icp_speed markers there.
@@ -45,6 +46,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _causalicp_runner import causalicp_set_pvalue, make_problem, run_causalicp
+from _r_runner import r_available, run_r_icp  # noqa: E402
 from _results import write_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -63,6 +65,9 @@ def parse_args(argv=None):
     ap.add_argument("--quick", action="store_true", help="smaller sizes, under a minute")
     ap.add_argument("--no-causalicp", action="store_true", help="skip the causalicp runs")
     ap.add_argument("--no-icp-rl", action="store_true", help="skip icp_rl (debugging)")
+    ap.add_argument("--r", action="store_true",
+                    help="also time R's InvariantCausalPrediction where Rscript and the "
+                         "package are installed (optional; not a project dependency)")
     ap.add_argument("--only", choices=("compare", "big", "engine", "huge", "scaling", "wide"),
                     action="append",
                     help="run only these measurements (repeatable)")
@@ -157,6 +162,15 @@ def bench_compare(args, sizes):
     if not args.no_causalicp:
         cic = run_causalicp(prob.X, prob.y, prob.environments, args.alpha)
         row["causalicp"] = cic["seconds"]
+    r_note = ("R's InvariantCausalPrediction: not installed here (optional: `Rscript` with "
+              "the CRAN package; see benchmarks/_r_runner.py).")
+    if args.r and r_available():
+        r_res = run_r_icp(prob.X, prob.y, prob.environments, args.alpha)
+        same = icp_res is not None and set(icp_res.accepted_sets) == set(r_res["accepted_sets"])
+        r_note = (f"R's InvariantCausalPrediction (once, `system.time` of the ICP call): "
+                  f"{fmt_s(r_res['seconds'])}"
+                  + (f", {r_res['seconds'] / row['icp_rl']:.0f}x icp_rl" if "icp_rl" in row
+                     else "") + f"; identical accepted sets: {'yes' if same else 'no'}.")
     notes = []
     if icp_res is not None and cic is not None:
         ours, theirs = set(icp_res.accepted_sets), set(cic["accepted_sets"])
@@ -181,6 +195,8 @@ def bench_compare(args, sizes):
                   ident, "-" if est is None else fmt_set(est), row["parents"]]])]
     if args.no_causalicp:
         md += ["", "causalicp not run (`--no-causalicp`)."]
+    if args.r:
+        md += ["", r_note]
     if notes:
         md += [""] + [f"- {n}" for n in notes]
     return "\n".join(md)
