@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._linalg import backward_solve
+from .._linalg import backward_solve
 
 __all__ = ["RowFactors", "factor_fit", "QR_ALIAS_TOLERANCE"]
 

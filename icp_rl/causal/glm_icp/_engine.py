@@ -19,16 +19,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _kernels
-from ._linalg import (
+from .._linalg import (
     ALIAS_TOLERANCE,
     backward_solve,
     batched_cholesky,
     forward_solve,
     inverse_diagonal,
 )
+from ..moments import EnvironmentMoments
+from . import _kernels
 from ._row_factors import RowFactors, factor_fit
-from .moments import EnvironmentMoments
 
 __all__ = ["LinearEngine", "PooledFit", "REFIT_TOLERANCE", "EXACT_FIT_ROUNDING"]
 
