@@ -304,7 +304,7 @@ def bench_engine(args, sizes):
     """numpy engine vs compiled kernels vs the batched-Cholesky floor, same run."""
     ps, K, n = sizes
     icp_rl = import_icp_rl()
-    from icp_rl.causal import _kernels
+    from icp_rl.causal.glm_icp import _kernels
 
     rows = []
     for p in ps:

@@ -1,5 +1,5 @@
-"""``icp_rl.icp``: [`icp_rl.causal.icp`][icp_rl.causal.linear_icp.icp] on arrays, plus tables named
-by column.
+"""``icp_rl.icp``: [`icp_rl.causal.icp`][icp_rl.causal.glm_icp.front.icp] on arrays, plus tables
+named by column.
 
 A Parquet file / directory / glob, a ``pyarrow.dataset.Dataset``, a Dask DataFrame or a
 pandas DataFrame with ``target=`` and ``environment=`` column names is reduced in one
@@ -13,7 +13,7 @@ import dataclasses
 from collections.abc import Sequence
 from typing import Any
 
-from .causal.linear_icp import icp as _rows_icp
+from .causal.glm_icp import icp as _rows_icp
 from .causal.result import ICPResult
 from .io.dask_moments import is_dask_collection
 from .io.parquet import is_parquet_source
@@ -44,11 +44,12 @@ def icp_table(source: Any, *, target: str, environment: str,
     family : {"auto", "gaussian"}
         Table sources are fitted by the linear model (binary targets need the rows: load
         them and call
-        [`icp_rl.causal.classification_icp`][icp_rl.causal.logistic_icp.classification_icp]).
+        [`icp_rl.causal.classification_icp`][icp_rl.causal.glm_icp.logistic.classification_icp]).
     **options
         ``alpha``, ``test`` ("approximate" or "exact"), ``max_set_size``, ``gof``,
         ``stop_if_empty``, ``progress``, ``candidates``, ``preselection`` ("lasso" or
-        "boosting"), ``max_preselected``, as in [`icp_rl.causal.icp`][icp_rl.causal.linear_icp.icp].
+        "boosting"), ``max_preselected``, as in
+        [`icp_rl.causal.icp`][icp_rl.causal.glm_icp.front.icp].
 
     Examples
     --------
@@ -63,7 +64,7 @@ def icp_table(source: Any, *, target: str, environment: str,
     >>> icp_rl.icp(df, target="y", environment="env").causal_names
     ('x1',)
     """
-    from .causal.block_icp import icp_from_block
+    from .causal.glm_icp.block import icp_from_block
     from .io.sources import column_names, describe_source, open_source, source_moments
 
     unknown = sorted(set(options) - set(_MOMENT_OPTIONS))
@@ -117,7 +118,7 @@ def icp(X: Any = None, y: Any = None, environments: Any = None, *,
             raise TypeError("a table source needs target= and environment= column names")
         return icp_table(X, target=target, environment=environment, **kwargs)
     if is_dask_collection(X) or is_dask_collection(y):
-        from .causal.block_icp import icp_from_block
+        from .causal.glm_icp.block import icp_from_block
         from .io.dask_moments import dask_array_moments
 
         names = kwargs.pop("feature_names", None)
@@ -136,7 +137,7 @@ icp.__doc__ = (
     "Invariant causal prediction of ``y`` from the columns of ``X`` - or of a table's "
     "``target`` column.\n\n"
     "    ``icp_rl.icp(X, y, environments, ...)`` is\n"
-    "    [`icp_rl.causal.icp`][icp_rl.causal.linear_icp.icp] (documented below). In "
+    "    [`icp_rl.causal.icp`][icp_rl.causal.glm_icp.front.icp] (documented below). In "
     "addition,\n"
     "    ``icp_rl.icp(source, target='y', environment='env', predictors=None, "
     "covariates=None,\n    batch_rows=None, ...)`` accepts a Parquet file, "

@@ -98,7 +98,7 @@ def _check_bounds(low: int, high: int, name_low: str, name_high: str, minimum: i
 def scms(max_variables: int = 6, *, min_variables: int = 3, max_expected_degree: float = 2.5,
          nonlinear: bool | None = False,
          noise: str | None = "gaussian") -> st.SearchStrategy[SCM]:
-    """Strategy for random SCMs from [`random_scm`][icp_rl.causal.scm_random.random_scm].
+    """Strategy for random SCMs from [`random_scm`][icp_rl.causal.scm.random_scm].
 
     Parameters
     ----------

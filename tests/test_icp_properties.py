@@ -103,9 +103,9 @@ def test_raising_alpha_never_adds_accepted_sets(data, a1, a2):
 @given(multi_environment_data(max_variables=6, min_rows=60))
 def test_screening_never_changes_pvalues(data):
     """The fast path (screened tails) equals the exhaustive evaluation of all 2K tails."""
-    from icp_rl.causal._engine import LinearEngine
     from icp_rl.causal._subsets import combination_chunks
-    from icp_rl.causal.invariance_tests import approximate_pvalues
+    from icp_rl.causal.glm_icp._engine import LinearEngine
+    from icp_rl.causal.glm_icp.invariance_tests import approximate_pvalues
     from icp_rl.causal.moments import EnvironmentMoments
 
     codes = pd.factorize(pd.Series(data.environments))[0]
@@ -126,8 +126,8 @@ def test_screening_on_large_environments(monkeypatch):
     """Large n (df far above the screening threshold) and strongly non-invariant sets."""
     import functools
 
-    import icp_rl.causal.linear_icp as icp_module
-    from icp_rl.causal.invariance_tests import approximate_pvalues
+    import icp_rl.causal.glm_icp.linear as icp_module
+    from icp_rl.causal.glm_icp.invariance_tests import approximate_pvalues
     from icp_rl.causal.scm import random_environments, random_scm
 
     for seed in range(5):

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 import icp_rl
-from icp_rl.causal import _kernels
-from icp_rl.causal._engine import LinearEngine
 from icp_rl.causal._linalg import ALIAS_TOLERANCE, inverse_diagonal
 from icp_rl.causal._subsets import combination_chunks
+from icp_rl.causal.glm_icp import _kernels
+from icp_rl.causal.glm_icp._engine import LinearEngine
 from icp_rl.causal.moments import EnvironmentMoments
 
 pytestmark = pytest.mark.skipif(not _kernels.available(), reason="numba not installed")
@@ -64,7 +64,7 @@ def test_icp_results_do_not_depend_on_the_path(monkeypatch):
 def test_compiled_screening_gives_the_exhaustive_pvalues(monkeypatch):
     """The compiled screening picks candidates whose exact tails give the p-values of
     evaluating all 2K tails (as the numpy screening does)."""
-    from icp_rl.causal.invariance_tests import approximate_pvalues
+    from icp_rl.causal.glm_icp.invariance_tests import approximate_pvalues
 
     rng = np.random.default_rng(5)
     sizes = np.array([60, 400, 3000, 25])
@@ -137,7 +137,7 @@ def test_prefix_reuse_matches_a_fresh_factor_per_set():
 def test_whole_lattice_pass_gives_the_per_level_search(monkeypatch):
     """Small searches run every set in one compiled pass; the result is the per-level
     search's, refits from the rows included."""
-    from icp_rl.causal import linear_icp
+    from icp_rl.causal.glm_icp import linear as linear_icp
 
     rng = np.random.default_rng(9)
     env = np.repeat([0, 1, 2], 300)

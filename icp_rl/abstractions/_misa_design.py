@@ -13,7 +13,7 @@ import pandas as pd
 
 from ..causal import icp, invariant_ancestry_search, nonlinear_icp
 from ..causal.ancestry import ancestry_from_search
-from ..causal.block_icp import icp_from_block
+from ..causal.glm_icp.block import icp_from_block
 from ..causal.moments import EnvironmentMoments
 from ..causal.nonlinear_tests import GAIN_TOLERANCE, environment_folds, relevance_pvalues
 from ..causal.regression_tests import environment_coefficient_pvalues

@@ -173,7 +173,7 @@ def select_causal_state(
     max_set_size : int, optional
         Largest candidate set per ICP call (default: all subsets of the state).
     test : str or callable, optional
-        The invariance test, passed to [`icp_rl.icp`][icp_rl.causal.linear_icp.icp] (default
+        The invariance test, passed to [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp] (default
         ``"approximate"``) or,
         for a nonlinear model, to
         [`icp_rl.nonlinear_icp`][icp_rl.causal.nonlinear_icp.nonlinear_icp] (default
@@ -253,7 +253,7 @@ def select_causal_state(
     progress : bool, optional
     preselection : {None, "lasso", "stability", "boosting"}, optional
         For high-dimensional states: each ICP call first preselects ``max_preselected``
-        candidate state variables (see [`icp_rl.icp`][icp_rl.causal.linear_icp.icp]).
+        candidate state variables (see [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp]).
     max_preselected : int, default 8
     tolerance : float, default 0.1
         Margin of the nonlinear prediction-gain tests (a gain below ``tolerance`` times

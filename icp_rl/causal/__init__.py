@@ -5,9 +5,8 @@ from .ancestry import (
     invariant_ancestry_search,
     invariant_ancestry_search_from_moments,
 )
+from .glm_icp import classification_icp, icp, icp_from_moments
 from .hidden_icp import HiddenICPResult, hidden_icp
-from .linear_icp import icp, icp_from_moments
-from .logistic_icp import classification_icp
 from .moments import EnvironmentMoments, Moments
 from .nonlinear_icp import NonlinearICPResult, nonlinear_icp
 from .result import EnvironmentSummary, ICPResult, SetCoefficients

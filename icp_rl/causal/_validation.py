@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
-from numbers import Real
+from numbers import Integral, Real
 
 import numpy as np
 import pandas as pd
@@ -63,6 +63,20 @@ def check_flag(value: object, name: str, *, allow_none: bool = False) -> bool | 
         return bool(value)
     allowed = "True, False or None" if allow_none else "True or False"
     raise TypeError(f"{name} must be {allowed}, got {value!r} ({type(value).__name__})")
+
+
+def check_max_set_size(max_set_size: object, p: int) -> int:
+    """The largest set size of a search over ``p`` predictors (None: all of them)."""
+    if max_set_size is None:
+        return p
+    if isinstance(max_set_size, bool) or not isinstance(max_set_size, Integral):
+        raise TypeError(
+            f"max_set_size must be an integer or None, got {type(max_set_size).__name__}"
+        )
+    m = int(max_set_size)
+    if m < 0:
+        raise ValueError(f"max_set_size must be >= 0, got {m}")
+    return min(m, p)
 
 
 def _reject_masked(arr: object, name: str) -> None:

@@ -10,8 +10,8 @@ of all invariant sets, lies in every minimally invariant set, so ICP's output is
 of IAS's.
 
 The statistics run on the p-values of
-[`icp_rl.icp`][icp_rl.causal.linear_icp.icp] /
-[`icp_rl.icp_from_moments`][icp_rl.causal.linear_icp.icp_from_moments] (one pass over
+[`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp] /
+[`icp_rl.icp_from_moments`][icp_rl.causal.glm_icp.linear.icp_from_moments] (one pass over
 the sets; ``result.set_pvalues``); the minimality check is a single pass over the tested
 sets by size, each set's children looked up by their rank in the combinatorial number
 system.
@@ -26,11 +26,11 @@ from typing import Any
 
 import numpy as np
 
-from ._restrict import resolve_candidates
 from ._subsets import SetPValues, count_subsets
 from ._validation import check_alpha
 from .ancestry_result import IASResult
-from .linear_icp import icp, icp_from_moments
+from .glm_icp import icp, icp_from_moments
+from .glm_icp._restrict import resolve_candidates
 from .moments import EnvironmentMoments
 from .result import ICPResult
 
@@ -191,7 +191,7 @@ def invariant_ancestry_search(
     """Invariant Ancestry Search: ancestors of ``y`` among the columns of ``X``.
 
     Every set S of at most ``m = max_set_size`` predictors is tested for invariance with
-    the tests of [`icp_rl.icp`][icp_rl.causal.linear_icp.icp]; the estimate is the union
+    the tests of [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp]; the estimate is the union
     of the *minimally invariant* sets: sets accepted (p-value > the per-set level) none
     of whose strict subsets is accepted (Mogensen, Thams & Peters, "Invariant Ancestry
     Search", ICML 2022, arXiv:2202.00913: minimal invariance and the procedures IAS and
@@ -226,7 +226,7 @@ def invariant_ancestry_search(
     minimal. On random linear SCMs with a few hundred rows per environment the error rate
     is several times ``alpha`` and grows with p; see ``benchmarks/ias.py``.
 
-    ICP. ``result.icp_result`` is [`icp_rl.icp`][icp_rl.causal.linear_icp.icp] run at
+    ICP. ``result.icp_result`` is [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp] run at
     the per-set level on the same p-values; whenever the empty set is rejected at
     ``alpha0``, its estimate is a subset of ``result.ancestors`` (every accepted set
     contains the intersection of all accepted sets). ICP at the unadjusted ``alpha`` need
@@ -242,7 +242,7 @@ def invariant_ancestry_search(
     alpha : float, default 0.05
         Level of the guarantee.
     test : {"approximate", "exact", "robust"} or callable, default "approximate"
-        Passed to [`icp_rl.icp`][icp_rl.causal.linear_icp.icp] (any test it accepts).
+        Passed to [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp] (any test it accepts).
     max_set_size : int, optional
         ``m``: largest set tested (default all p; IAS_m otherwise).
     alpha0 : float, optional
@@ -253,13 +253,13 @@ def invariant_ancestry_search(
         ``alpha / max_minimal_sets``. Default ``C(m)`` (always valid).
     covariates : array-like of shape (n, c), optional
         Columns in every regression, never selected (as in
-        [`icp_rl.icp`][icp_rl.causal.linear_icp.icp]).
+        [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp]).
     candidates : sequence of names or indices, optional
         Search only these columns (p = their number in ``C(m)``).
     progress : bool, optional
     seed : int, default 0
     family : {"auto", "gaussian", "binomial"}, default "auto"
-        As in [`icp_rl.icp`][icp_rl.causal.linear_icp.icp].
+        As in [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp].
 
     Returns
     -------
@@ -312,7 +312,7 @@ def invariant_ancestry_search_from_moments(
 
     The moments-based counterpart of
     [`invariant_ancestry_search`][icp_rl.causal.ancestry.invariant_ancestry_search], on
-    [`icp_rl.icp_from_moments`][icp_rl.causal.linear_icp.icp_from_moments] (which says
+    [`icp_rl.icp_from_moments`][icp_rl.causal.glm_icp.linear.icp_from_moments] (which says
     what ``rows`` and ``n_covariates`` are).
 
     Examples

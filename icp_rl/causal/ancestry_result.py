@@ -44,7 +44,7 @@ class IASResult:
     searched : tuple of int or None
         The columns searched when restricted by ``candidates``; None for all.
     icp_result : ICPResult
-        [`icp_rl.icp`][icp_rl.causal.linear_icp.icp] at ``level`` on the same p-values
+        [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp] at ``level`` on the same p-values
         (its estimate is a subset of ``ancestors`` whenever ``empty_set_rejected``).
     """
 

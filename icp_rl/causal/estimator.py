@@ -10,7 +10,7 @@ from sklearn.base import BaseEstimator
 from sklearn.feature_selection import SelectorMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from .linear_icp import icp
+from .glm_icp import icp
 
 __all__ = ["ICP", "SingleEnvironmentWarning"]
 
@@ -22,8 +22,8 @@ class SingleEnvironmentWarning(UserWarning):
 class ICP(SelectorMixin, BaseEstimator):
     """Invariant causal prediction as a scikit-learn feature selector.
 
-    ``fit(X, y, environments=...)`` runs [`icp_rl.icp`][icp_rl.causal.linear_icp.icp]; ``transform``
-    keeps the estimated causal columns.
+    ``fit(X, y, environments=...)`` runs [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp];
+    ``transform`` keeps the estimated causal columns.
 
     Parameters
     ----------

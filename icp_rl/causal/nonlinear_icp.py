@@ -20,8 +20,13 @@ from tqdm.auto import tqdm
 
 from .._progress import show_progress
 from ._subsets import SetList, SetPValues, _index_dtype, combination_chunks, count_subsets
-from ._validation import check_alpha, check_flag, validate_covariates, validate_icp_data
-from .linear_icp import _check_max_set_size
+from ._validation import (
+    check_alpha,
+    check_flag,
+    check_max_set_size,
+    validate_covariates,
+    validate_icp_data,
+)
 from .nonlinear_tests import (
     GAIN_TOLERANCE,
     callable_pvalue,
@@ -391,7 +396,7 @@ def nonlinear_icp(
         candidates = np.arange(p)
         preselected = None
     q = len(candidates)
-    m = _check_max_set_size(max_set_size, q)
+    m = check_max_set_size(max_set_size, q)
     total = count_subsets(q, m)
     if total > MAX_NONLINEAR_SETS:
         raise ValueError(

@@ -159,7 +159,7 @@ class SetCoefficients:
 
 @dataclass(frozen=True)
 class ICPResult:
-    """Outcome of [`icp_rl.icp`][icp_rl.causal.linear_icp.icp].
+    """Outcome of [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp].
 
     Attributes
     ----------

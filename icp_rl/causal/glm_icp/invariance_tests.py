@@ -3,8 +3,8 @@
 Each function takes statistics for a batch of ``B`` sets and returns ``B`` p-values for the
 null hypothesis that the conditional distribution of y given X_S is the same in every
 environment. The statistics come from
-[`icp_rl.causal._engine.LinearEngine`][icp_rl.causal._engine.LinearEngine], so no function here
-touches the rows except [`callable_pvalues`][icp_rl.causal.invariance_tests.callable_pvalues].
+[`LinearEngine`][icp_rl.causal.glm_icp._engine.LinearEngine], so no function here touches the
+rows except [`callable_pvalues`][icp_rl.causal.glm_icp.invariance_tests.callable_pvalues].
 """
 
 from __future__ import annotations

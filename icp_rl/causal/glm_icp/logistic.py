@@ -26,29 +26,33 @@ Degenerate fits, defined here (R either warns and returns numbers without meanin
 from __future__ import annotations
 
 import dataclasses
-import sys
 from collections.abc import Callable
 from numbers import Integral
 
 import numpy as np
 import pandas as pd
 from scipy import special
-from tqdm.auto import tqdm
 
-from .._progress import show_progress
-from ._linalg import backward_solve, batched_cholesky, forward_solve, inverse_diagonal
-from ._subsets import SetPValues, combination_chunks, count_subsets
-from ._validation import check_alpha, check_flag, validate_icp_data
-from .invariance_tests import callable_pvalues, welch_pvalues
-from .linear_icp import (
-    MAX_EXHAUSTIVE_SETS,
-    PROGRESS_THRESHOLD,
-    _Accepted,
-    _assemble,
-    _check_max_set_size,
+from .._linalg import backward_solve, batched_cholesky, forward_solve, inverse_diagonal
+from .._subsets import combination_chunks, count_subsets
+from .._validation import (
+    ValidatedData,
+    check_alpha,
+    check_flag,
+    check_max_set_size,
+    validate_icp_data,
 )
-from .moments import power_of_two_scale
-from .result import ICPResult
+from ..moments import power_of_two_scale
+from ..result import ICPResult
+from .invariance_tests import callable_pvalues, welch_pvalues
+from .search import (
+    MAX_EXHAUSTIVE_SETS,
+    AcceptedSets,
+    assemble_result,
+    describe_test,
+    progress_bar,
+    walk_subsets,
+)
 
 __all__ = ["classification_icp", "GLM_EPSILON", "GLM_MAXIT"]
 
@@ -316,7 +320,7 @@ def classification_icp(
     Every subset S of the predictors (up to ``max_set_size`` members, the empty set
     included) is tested for invariance of the logistic model of y on X_S across the
     environments; the estimated causal set is the intersection of the accepted sets. The
-    result has the same form and meaning as that of [`icp_rl.icp`][icp_rl.causal.linear_icp.icp].
+    result has the same form and meaning as that of [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp].
 
     Parameters
     ----------
@@ -377,16 +381,10 @@ def classification_icp(
     if test_spec == "bootstrap" and (isinstance(n_bootstrap, bool) or not isinstance(
             n_bootstrap, Integral) or n_bootstrap < 2):
         raise ValueError(f"n_bootstrap must be an integer >= 2, got {n_bootstrap!r}")
-    y_coded, levels = _binary_response(y)
-    data = validate_icp_data(X, y_coded, environments)
-    if not levels:
-        uniq = np.unique(data.y)
-        if len(uniq) != 2:
-            raise ValueError(_levels_message(len(uniq)))
-        levels = tuple(v.item() for v in uniq)
+    data, levels = _binary_data(X, y, environments)
     y01 = (data.y == data.y.max()).astype(np.float64)
     p = data.X.shape[1]
-    m = _check_max_set_size(max_set_size, p)
+    m = check_max_set_size(max_set_size, p)
     n = len(y01)
     total = count_subsets(p, m)
     if total > MAX_EXHAUSTIVE_SETS:
@@ -396,60 +394,76 @@ def classification_icp(
         raise ValueError(f"{n} rows cannot fit sets of {m} predictors and an intercept; pass "
                          f"max_set_size <= {max(n - 2, 0)}")
     sizes = data.sizes
-    K = len(sizes)
-    onehot = np.zeros((n, K))
-    onehot[np.arange(n), data.codes] = 1.0
     resampler = _Resampler(n, int(n_bootstrap), seed) if test_spec == "bootstrap" else None
-    engine = _LogitEngine(data.X, y01)
-    show = (total >= PROGRESS_THRESHOLD) if progress is None else bool(progress)
+    accepted = AcceptedSets(p, alpha)
+    tester = _ChunkTester(_LogitEngine(data.X, y01), test_spec, data.codes, sizes, resampler,
+                          accepted, alpha)
     chunk = int(max(1, min(4096, (1 << 22) // (n * (m + 2)))))
-    idx_levels: list[np.ndarray] = []
-    pv_levels: list[np.ndarray] = []
-    accepted = _Accepted(p, alpha)
-    n_separated = n_boundary = 0
-    complete = True
-    bar = tqdm(total=total, disable=not show_progress(show), unit="sets", desc="ICP (logistic)",
-               file=sys.stderr, leave=False)
+    bar = progress_bar(total, progress, "ICP (logistic)")
     try:
-        for s in range(m + 1):
-            for idx in combination_chunks(p, s, chunk):
-                fits = engine.fit(idx)
-                if callable(test_spec):
-                    pv = np.array([callable_pvalues(test_spec, r, data.codes, K)
-                                   for r in fits.resid])
-                else:
-                    pk = (_welch_env_pvalues(fits.resid, onehot, sizes)
-                          if test_spec == "approximate"
-                          else _bootstrap_env_pvalues(fits.resid, onehot, resampler))
-                    pv = np.minimum(1.0, (K - 1) * pk.min(axis=1))
-                pv = np.where(fits.separated, 1.0, pv)
-                n_separated += int(fits.separated.sum())
-                n_boundary += int((fits.boundary & ~fits.separated).sum())
-                idx_levels.append(idx)
-                pv_levels.append(pv)
-                keep = pv > alpha
-                if keep.any():
-                    accepted.add(idx[keep], fits.coef[keep], fits.se[keep],
-                                 fits.intercept[keep])
-                bar.update(len(pv))
-                if stop_if_empty and accepted.intersection_is_empty():
-                    complete = bool(sum(len(v) for v in pv_levels) == total)
-                    break
-            else:
-                continue
-            break
+        log = walk_subsets(m, lambda s: combination_chunks(p, s, chunk), tester, accepted,
+                           total, bar, stop_if_empty=stop_if_empty)
     finally:
         bar.close()
-    name = test_spec if isinstance(test_spec, str) else (
-        "callable:" + getattr(test_spec, "__name__", type(test_spec).__name__))
-    result = _assemble(SetPValues(p, idx_levels, pv_levels), accepted, alpha, gof_value,
-                       "logistic:" + name, m, complete, data.feature_names, data.labels, sizes)
-    notes = [f"binary target: logistic regression of 1{{y = {levels[1]!r}}} (levels "
-             f"{levels[0]!r} < {levels[1]!r}); coefficients on the log-odds scale"]
-    if n_separated:
-        notes.append(f"{n_separated} set(s) separate the classes completely: p-value 1, "
-                     "infinite standard errors")
-    if n_boundary:
-        notes.append(f"{n_boundary} set(s) have fitted probabilities numerically 0 or 1 "
-                     "(quasi-separation): their coefficients and standard errors are unreliable")
-    return dataclasses.replace(result, notes=tuple(notes) + result.notes)
+    result = assemble_result(log.store(p), accepted, alpha, gof_value,
+                             "logistic:" + describe_test(test_spec), m, log.complete,
+                             data.feature_names, data.labels, sizes)
+    return dataclasses.replace(result, notes=tester.notes(levels) + result.notes)
+
+
+def _binary_data(X: object, y: object, environments: object) -> tuple[ValidatedData, tuple]:
+    """The validated data of a binary ``y`` and its two levels, in order."""
+    y_coded, levels = _binary_response(y)
+    data = validate_icp_data(X, y_coded, environments)
+    if not levels:
+        uniq = np.unique(data.y)
+        if len(uniq) != 2:
+            raise ValueError(_levels_message(len(uniq)))
+        levels = tuple(v.item() for v in uniq)
+    return data, levels
+
+
+class _ChunkTester:
+    """P-values of a chunk of sets from their logistic fits; adds the accepted ones and
+    counts the separated and quasi-separated sets."""
+
+    def __init__(self, engine: _LogitEngine, test_spec: str | Callable, codes: np.ndarray,
+                 sizes: np.ndarray, resampler: _Resampler | None, accepted: AcceptedSets,
+                 alpha: float):
+        n, K = len(codes), len(sizes)
+        self.onehot = np.zeros((n, K))
+        self.onehot[np.arange(n), codes] = 1.0
+        self.engine, self.test_spec, self.codes, self.sizes = engine, test_spec, codes, sizes
+        self.resampler, self.accepted, self.alpha = resampler, accepted, alpha
+        self.n_separated = self.n_boundary = 0
+
+    def __call__(self, idx: np.ndarray) -> np.ndarray:
+        fits = self.engine.fit(idx)
+        K = len(self.sizes)
+        if callable(self.test_spec):
+            pv = np.array([callable_pvalues(self.test_spec, r, self.codes, K)
+                           for r in fits.resid])
+        else:
+            pk = (_welch_env_pvalues(fits.resid, self.onehot, self.sizes)
+                  if self.test_spec == "approximate"
+                  else _bootstrap_env_pvalues(fits.resid, self.onehot, self.resampler))
+            pv = np.minimum(1.0, (K - 1) * pk.min(axis=1))
+        pv = np.where(fits.separated, 1.0, pv)
+        self.n_separated += int(fits.separated.sum())
+        self.n_boundary += int((fits.boundary & ~fits.separated).sum())
+        keep = pv > self.alpha
+        if keep.any():
+            self.accepted.add(idx[keep], fits.coef[keep], fits.se[keep], fits.intercept[keep])
+        return pv
+
+    def notes(self, levels: tuple) -> tuple[str, ...]:
+        notes = [f"binary target: logistic regression of 1{{y = {levels[1]!r}}} (levels "
+                 f"{levels[0]!r} < {levels[1]!r}); coefficients on the log-odds scale"]
+        if self.n_separated:
+            notes.append(f"{self.n_separated} set(s) separate the classes completely: "
+                         "p-value 1, infinite standard errors")
+        if self.n_boundary:
+            notes.append(f"{self.n_boundary} set(s) have fitted probabilities numerically 0 or "
+                         "1 (quasi-separation): their coefficients and standard errors are "
+                         "unreliable")
+        return tuple(notes)

@@ -1,10 +1,9 @@
 """Random SCMs and interventions, for simulations with known causal truth.
 
-[`random_scm`][icp_rl.causal.scm_random.random_scm] draws an [`SCM`][icp_rl.causal.scm.SCM] on an
-Erdős–Rényi DAG, [`random_interventions`][icp_rl.causal.scm_random.random_interventions] draws the
-interventions of one environment and
-[`random_environments`][icp_rl.causal.scm_random.random_environments] those of several. All three
-are re-exported from [`icp_rl.causal.scm`][icp_rl.causal.scm].
+[`random_scm`][icp_rl.causal.scm.random_scm] draws an [`SCM`][icp_rl.causal.scm.SCM] on an
+Erdős–Rényi DAG, [`random_interventions`][icp_rl.causal.scm.random_interventions] draws the
+interventions of one environment and [`random_environments`][icp_rl.causal.scm.random_environments]
+those of several. All three are exported by [`icp_rl.causal.scm`][icp_rl.causal.scm].
 """
 
 from __future__ import annotations
@@ -16,7 +15,7 @@ from typing import Any
 import networkx as nx
 import numpy as np
 
-from .scm import INTERVENTION_KINDS, NOISE_KINDS, SCM, Intervention, RNGLike, _as_rng, _pos_int
+from .model import INTERVENTION_KINDS, NOISE_KINDS, SCM, Intervention, RNGLike, _as_rng, _pos_int
 
 __all__ = ["random_environments", "random_interventions", "random_scm"]
 
@@ -181,7 +180,7 @@ def random_environments(scm: SCM, n_environments: int, *, observational: bool = 
     """Interventions for environments ``0 .. n_environments - 1``.
 
     Environment 0 is observational (no interventions) if ``observational``; each
-    other one gets [`random_interventions`][icp_rl.causal.scm_random.random_interventions]
+    other one gets [`random_interventions`][icp_rl.causal.scm.random_interventions]
     (``kwargs`` are passed on).
 
     Examples

@@ -535,14 +535,14 @@ LinearSCM = SCM
 _RANDOM_GENERATORS = ("random_environments", "random_interventions", "random_scm")
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .scm_random import random_environments, random_interventions, random_scm
+    from .generators import random_environments, random_interventions, random_scm
 
 
 def __getattr__(name: str) -> Any:
     if name in _RANDOM_GENERATORS:
-        from . import scm_random
+        from . import generators
 
-        return getattr(scm_random, name)
+        return getattr(generators, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
