@@ -21,6 +21,7 @@ from tqdm.auto import tqdm
 from .._progress import show_progress
 from ._subsets import SetList, SetPValues, _index_dtype, combination_chunks, count_subsets
 from ._validation import (
+    ValidatedData,
     check_alpha,
     check_flag,
     check_max_set_size,
@@ -357,16 +358,7 @@ def nonlinear_icp(
     stop_if_empty = check_flag(stop_if_empty, "stop_if_empty")
     progress = check_flag(progress, "progress", allow_none=True)
     test_spec = resolve_nonlinear_test(test)
-    given = validate_icp_data(X, y, environments)
-    p_given = given.X.shape[1]
-    if covariates is not None:   # covariates travel with their rows into the canonical order
-        given = replace(given, X=np.column_stack(
-            [given.X, validate_covariates(covariates, len(given.y))]))
-    # Folds, held-out rows and forest bootstraps are drawn on the rows in a canonical order,
-    # so the p-values depend on the data, not on the order of its rows or environments.
-    data = canonical_rows(given)
-    cov = data.X[:, p_given:]
-    data = replace(data, X=data.X[:, :p_given])
+    given, data, cov = _canonical_data(X, y, environments, covariates)
     seed = check_int(seed, "seed", 0)
     if n_folds is not None and test_spec == "target_prediction":
         raise ValueError("n_folds applies to the residual tests; test='target_prediction' "
@@ -377,24 +369,12 @@ def nonlinear_icp(
     n, p = data.X.shape
     if not (isinstance(tolerance, (int, float)) and np.isfinite(tolerance) and tolerance >= 0):
         raise ValueError(f"tolerance must be a finite number >= 0, got {tolerance!r}")
-    dummies = one_hot(data.codes)
-    K = len(data.labels)
     if n_folds > n:
         raise ValueError(f"n_folds = {n_folds} exceeds the {n} rows; pass n_folds <= {n}")
     if preselection is not None and preselection not in PRESELECTION_METHODS:
         raise ValueError(f"unknown preselection {preselection!r}; valid: "
                          f"{list(PRESELECTION_METHODS)} or None")
-    notes: list[str] = []
-    if preselection is not None and p > max_preselected:
-        importance = random_forest_importance(data.X, data.y, seed)
-        top = np.lexsort((np.arange(p), -importance))[:max_preselected]
-        candidates = np.sort(top)
-        preselected: tuple[int, ...] | None = tuple(int(j) for j in candidates)
-        notes.append(f"random-forest preselection kept {max_preselected} of {p} variables: "
-                     + ", ".join(data.feature_names[j] for j in candidates))
-    else:
-        candidates = np.arange(p)
-        preselected = None
+    candidates, preselected, notes = _preselect(data, preselection, max_preselected, seed)
     q = len(candidates)
     m = check_max_set_size(max_set_size, q)
     total = count_subsets(q, m)
@@ -404,49 +384,119 @@ def nonlinear_icp(
             f"{MAX_NONLINEAR_SETS:,}), each with {n_folds} regression fits; pass "
             "max_set_size (e.g. max_set_size=3) or preselection='random_forest'"
         )
-    if test_spec == "target_prediction":
-        split = environment_split(data.codes, seed)
-        if len(split[1]) - m - K < 1:
-            raise ValueError(
-                f"the target-prediction test holds out {len(split[1])} rows, too few for "
-                f"sets of {m} predictors and {K - 1} environment dummies; pass "
-                f"max_set_size <= {max(len(split[1]) - K - 1, 0)} or use more rows")
-    folds = environment_folds(data.codes, n_folds, seed)
+    tester = _SetTester(data, cov, candidates, reg, test_spec, seed, n_folds, m,
+                        float(tolerance))
+    walk = _walk(tester, candidates, p, m, total, alpha, stop_if_empty, progress)
+    return _result(walk, given, p, candidates, preselected, total, notes, alpha=alpha,
+                   test=test_spec if isinstance(test_spec, str) else (
+                       "callable:" + getattr(test_spec, "__name__", type(test_spec).__name__)),
+                   regressor=repr(reg), max_set_size=m)
 
-    floor: list[np.ndarray] = []
 
-    def reference() -> np.ndarray:
+def _canonical_data(X: object, y: object, environments: object, covariates: object
+                    ) -> tuple[ValidatedData, ValidatedData, np.ndarray]:
+    """The data as given, the same in the canonical row order, and its covariate columns."""
+    given = validate_icp_data(X, y, environments)
+    p_given = given.X.shape[1]
+    if covariates is not None:   # covariates travel with their rows into the canonical order
+        given = replace(given, X=np.column_stack(
+            [given.X, validate_covariates(covariates, len(given.y))]))
+    # Folds, held-out rows and forest bootstraps are drawn on the rows in a canonical order,
+    # so the p-values depend on the data, not on the order of its rows or environments.
+    data = canonical_rows(given)
+    cov = data.X[:, p_given:]
+    data = replace(data, X=data.X[:, :p_given])
+    return given, data, cov
+
+
+def _preselect(data: ValidatedData, preselection: str | None, max_preselected: int, seed: int
+               ) -> tuple[np.ndarray, tuple[int, ...] | None, list[str]]:
+    """The columns to search, the preselected ones (None: all) and a note."""
+    p = data.X.shape[1]
+    if preselection is None or p <= max_preselected:
+        return np.arange(p), None, []
+    importance = random_forest_importance(data.X, data.y, seed)
+    top = np.lexsort((np.arange(p), -importance))[:max_preselected]
+    candidates = np.sort(top)
+    note = (f"random-forest preselection kept {max_preselected} of {p} variables: "
+            + ", ".join(data.feature_names[j] for j in candidates))
+    return candidates, tuple(int(j) for j in candidates), [note]
+
+
+class _SetTester:
+    """The p-value of one set of columns under the chosen test, on the canonical rows."""
+
+    def __init__(self, data: ValidatedData, cov: np.ndarray, candidates: np.ndarray, reg,
+                 test_spec, seed: int, n_folds: int, m: int, tolerance: float):
+        self.data, self.cov, self.candidates, self.reg = data, cov, candidates, reg
+        self.test_spec, self.seed, self.tolerance = test_spec, seed, tolerance
+        self.dummies = one_hot(data.codes)
+        K = len(data.labels)
+        if test_spec == "target_prediction":
+            self.split = environment_split(data.codes, seed)
+            if len(self.split[1]) - m - K < 1:
+                raise ValueError(
+                    f"the target-prediction test holds out {len(self.split[1])} rows, too few "
+                    f"for sets of {m} predictors and {K - 1} environment dummies; pass "
+                    f"max_set_size <= {max(len(self.split[1]) - K - 1, 0)} or use more rows")
+        self.folds = environment_folds(data.codes, n_folds, seed)
+        self._floor: np.ndarray | None = None
+
+    def reference(self) -> np.ndarray:
         """Cross-fitted loss on every candidate, the covariates and the environment."""
-        if not floor:
-            full = np.column_stack([data.X[:, candidates], cov, dummies])
-            floor.append((data.y - out_of_fold_predictions(reg, full, data.y, folds,
-                                                           seed)) ** 2)
-        return floor[0]
+        if self._floor is None:
+            data = self.data
+            full = np.column_stack([data.X[:, self.candidates], self.cov, self.dummies])
+            self._floor = (data.y - out_of_fold_predictions(self.reg, full, data.y, self.folds,
+                                                            self.seed)) ** 2
+        return self._floor
 
-    def pvalue_of(cols: np.ndarray) -> float:
+    def __call__(self, cols: np.ndarray) -> float:
+        data, cov, test_spec, reg, seed = self.data, self.cov, self.test_spec, self.reg, self.seed
         Xs = np.column_stack([data.X[:, cols], cov]) if cov.shape[1] else data.X[:, cols]
         if test_spec == "target_prediction":
-            return target_prediction_pvalue(Xs, data.y, data.codes, reg, split, seed)
+            return target_prediction_pvalue(Xs, data.y, data.codes, reg, self.split, seed)
         if test_spec == "prediction_gain":
-            return prediction_gain_pvalue(Xs, dummies, data.y, reg, folds, seed,
-                                          float(tolerance), reference_loss=reference())
+            return prediction_gain_pvalue(Xs, self.dummies, data.y, reg, self.folds, seed,
+                                          self.tolerance, reference_loss=self.reference())
         if Xs.shape[1] == 0:
             resid = data.y - data.y.mean()
         else:
-            resid = data.y - out_of_fold_predictions(reg, Xs, data.y, folds, seed)
+            resid = data.y - out_of_fold_predictions(reg, Xs, data.y, self.folds, seed)
         if test_spec == "residual_distribution":
             return residual_distribution_pvalue(resid, data.codes)
         if test_spec == "ks":
             return ks_pvalue(resid, data.codes)
         return callable_pvalue(test_spec, resid, data.codes)
 
+
+@dataclass
+class _Walk:
+    """What the search tested: per size, the sets, their p-values and the accepted ones;
+    the accepted sets as bit masks and their intersection."""
+
+    idx_levels: list[np.ndarray] = field(default_factory=list)
+    pv_levels: list[np.ndarray] = field(default_factory=list)
+    acc_levels: list[np.ndarray] = field(default_factory=list)
+    accepted: list[int] = field(default_factory=list)
+    inter: int = 0
+    n_tested: int = 0
+
+    def prunable(self, mask: int) -> bool:
+        """R's pruning: a set whose outcome cannot change the estimate or defining sets."""
+        if len(self.accepted) < 2:
+            return False
+        inter = self.inter
+        return bool((inter and mask & inter == inter)
+                    or (not inter and any(mask & a == a for a in self.accepted)))
+
+
+def _walk(pvalue_of: Callable[[np.ndarray], float], candidates: np.ndarray, p: int, m: int,
+          total: int, alpha: float, stop_if_empty: bool, progress: bool | None) -> _Walk:
+    """Test the sets of the candidates by size, one at a time."""
+    q = len(candidates)
     dtype = _index_dtype(p)
-    idx_levels: list[np.ndarray] = []
-    pv_levels: list[np.ndarray] = []
-    acc_levels: list[np.ndarray] = []
-    accepted: list[int] = []
-    inter = 0
-    n_tested = 0
+    walk = _Walk()
     show = (total >= PROGRESS_THRESHOLD) if progress is None else bool(progress)
     bar = tqdm(total=total, disable=not show_progress(show), unit="sets",
                desc="nonlinear ICP",
@@ -460,33 +510,38 @@ def nonlinear_icp(
                     cols = candidates[combo.astype(np.intp)]
                     mask = _mask(cols)
                     bar.update(1)
-                    if stop_if_empty and len(accepted) >= 2 and (
-                            (inter and mask & inter == inter)
-                            or (not inter and any(mask & a == a for a in accepted))):
+                    if stop_if_empty and walk.prunable(mask):
                         continue
                     pv = pvalue_of(cols)
                     rows.append(cols)
                     pvs.append(pv)
                     if pv > alpha:
-                        inter = mask if not accepted else inter & mask
-                        accepted.append(mask)
+                        walk.inter = mask if not walk.accepted else walk.inter & mask
+                        walk.accepted.append(mask)
             if rows:
                 idx = np.array(rows, dtype=dtype).reshape(len(rows), s)
                 pv_arr = np.array(pvs)
-                idx_levels.append(idx)
-                pv_levels.append(pv_arr)
-                acc_levels.append(idx[pv_arr > alpha])
-                n_tested += len(rows)
+                walk.idx_levels.append(idx)
+                walk.pv_levels.append(pv_arr)
+                walk.acc_levels.append(idx[pv_arr > alpha])
+                walk.n_tested += len(rows)
     finally:
         bar.close()
-    store = SetPValues(p, idx_levels, pv_levels)
-    accepted_sets = SetList(acc_levels)
-    complete = n_tested == total
+    return walk
+
+
+def _result(walk: _Walk, given: ValidatedData, p: int, candidates: np.ndarray,
+            preselected: tuple[int, ...] | None, total: int, notes: list[str],
+            **fields: Any) -> NonlinearICPResult:
+    """The result of a finished walk: estimate, per-variable p-values, defining sets."""
+    store = SetPValues(p, walk.idx_levels, walk.pv_levels)
+    complete = walk.n_tested == total
     if not complete:
-        notes.append(f"stop_if_empty skipped {total - n_tested} of {total} sets whose outcome "
-                     "could not change the estimate or the defining sets; p-values of "
+        notes.append(f"stop_if_empty skipped {total - walk.n_tested} of {total} sets whose "
+                     "outcome could not change the estimate or the defining sets; p-values of "
                      "variables outside the estimate are lower bounds")
-    causal = _members(inter) if accepted else frozenset()
+    accepted = walk.accepted
+    causal = _members(walk.inter) if accepted else frozenset()
     defining: tuple[frozenset, ...] = ()
     defining_complete = True
     if not accepted:
@@ -508,7 +563,7 @@ def nonlinear_icp(
                                  " candidates; larger defining sets may be missing")
     return NonlinearICPResult(
         causal_set=causal,
-        accepted_sets=accepted_sets,
+        accepted_sets=SetList(walk.acc_levels),
         set_pvalues=store,
         pvalues=pvalues,
         defining_sets=defining,
@@ -518,10 +573,6 @@ def nonlinear_icp(
         feature_names=given.feature_names,
         environments=EnvironmentSummary(tuple(given.labels),
                                         tuple(int(v) for v in given.sizes)),
-        alpha=alpha,
-        test=test_spec if isinstance(test_spec, str) else (
-            "callable:" + getattr(test_spec, "__name__", type(test_spec).__name__)),
-        regressor=repr(reg),
-        max_set_size=m,
         notes=tuple(notes),
+        **fields,
     )
