@@ -6,18 +6,20 @@ SCM) or a smooth nonlinearity chosen per node, and ``eps_j`` has mean 0 and
 variance 1 (Gaussian, Laplace, uniform or Student t, rescaled). Environments
 are sets of [`Intervention`][icp_rl.causal.scm.Intervention]; the model knows which predictor sets
 ``S`` make ``P(target | X_S)`` invariant across environments.
+
+The package: ``model`` holds the SCM itself, ``interventions`` the interventions and noise
+draws, and ``generators`` the random SCMs and environments.
 """
 
 from .generators import random_environments, random_interventions, random_scm
-from .model import (
+from .interventions import (
     INTERVENTION_KINDS,
     NOISE_KINDS,
     NONLINEARITIES,
-    SCM,
     Intervention,
-    LinearSCM,
     intervened_variables,
 )
+from .model import SCM, LinearSCM
 
 __all__ = ["INTERVENTION_KINDS", "NOISE_KINDS", "NONLINEARITIES", "SCM", "Intervention",
            "LinearSCM", "intervened_variables", "random_environments", "random_interventions",

@@ -15,7 +15,8 @@ from typing import Any
 import networkx as nx
 import numpy as np
 
-from .model import INTERVENTION_KINDS, NOISE_KINDS, SCM, Intervention, RNGLike, _as_rng, _pos_int
+from .interventions import INTERVENTION_KINDS, NOISE_KINDS, Intervention, RNGLike, _as_rng, _pos_int
+from .model import SCM
 
 __all__ = ["random_environments", "random_interventions", "random_scm"]
 
