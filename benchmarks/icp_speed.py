@@ -156,7 +156,7 @@ def bench_compare(args, sizes):
     icp_res = cic = None
     if not args.no_icp_rl:
         icp = import_icp_rl().icp
-        from icp_rl.causal import _kernels
+        from icp_rl.causal.glm_icp import _kernels
 
         call = lambda: icp(prob.X, prob.y, prob.environments, alpha=args.alpha,  # noqa: E731
                            progress=False)
@@ -211,7 +211,8 @@ def bench_compare(args, sizes):
                   "-" if est is None else fmt_set(est), row["parents"]]]),
           "", "A search this small loads numba's kernels only if they are loaded already "
           "(importing them costs about a second, once per process; "
-          "`icp_rl.causal._kernels.load()`, or any search of 2^17 sets or more, loads them)."]
+          "`icp_rl.causal.load_compiled_kernels()`, or any search of 2^17 sets or more, "
+          "loads them)."]
     if args.no_causalicp:
         md += ["", "causalicp not run (`--no-causalicp`)."]
     if args.r:

@@ -174,7 +174,7 @@ def test_small_searches_do_not_load_numba_large_ones_do():
 
     code = (
         "import sys, numpy as np, icp_rl\n"
-        "from icp_rl.causal import _kernels\n"
+        "from icp_rl.causal.glm_icp import _kernels\n"
         "rng = np.random.default_rng(0); env = np.repeat([0, 1], 200)\n"
         "X = rng.normal(size=(400, 6)); y = X[:, 0] + rng.normal(size=400)\n"
         "icp_rl.icp(X, y, env); print('numba' in sys.modules, _kernels.active())\n"

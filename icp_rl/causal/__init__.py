@@ -25,6 +25,7 @@ from .ancestry import (
     invariant_ancestry_search_from_moments,
 )
 from .glm_icp import classification_icp, icp, icp_from_moments
+from .glm_icp._kernels import load_compiled_kernels
 from .hidden_icp import HiddenICPResult, hidden_icp
 from .moments import EnvironmentMoments, Moments
 from .nonlinear_icp import NonlinearICPResult, nonlinear_icp
@@ -33,6 +34,7 @@ from .result import EnvironmentSummary, ICPResult, SetCoefficients
 __all__ = [
     "icp",
     "icp_from_moments",
+    "load_compiled_kernels",
     "invariant_ancestry_search",
     "invariant_ancestry_search_from_moments",
     "IASResult",

@@ -191,7 +191,7 @@ class LinearEngine:
         """Pooled fits and per-environment residual means and sums of squares (B, K).
 
         Large batches run in the compiled kernels when numba is installed
-        (``icp_rl.causal._kernels``); the numpy path is the reference.
+        (``icp_rl.causal.glm_icp._kernels``); the numpy path is the reference.
         """
         if len(idx) < _kernels.MIN_SETS or not idx.shape[1] or not _kernels.active():
             fit = self.pooled_fit(idx)

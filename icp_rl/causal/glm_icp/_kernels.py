@@ -17,8 +17,9 @@ import os
 
 import numpy as np
 
-__all__ = ["available", "active", "load", "load_for", "LOAD_MIN_SETS", "gram_statistics",
-           "gram_inverse_diagonal", "screen_statistics", "MIN_SETS", "PARALLEL_MIN"]
+__all__ = ["available", "active", "load_compiled_kernels", "load", "load_for",
+           "LOAD_MIN_SETS", "gram_statistics", "gram_inverse_diagonal", "screen_statistics",
+           "MIN_SETS", "PARALLEL_MIN"]
 
 #: Batches smaller than this stay on the numpy path (compilation is cached on disk, but a
 #: small search gains nothing).
@@ -43,13 +44,32 @@ def active() -> bool:
     return _compiled is not None and available()
 
 
-def load() -> bool:
-    """Load the compiled kernels now (import numba and its cached machine code, about a
-    second once per process) so that every later search uses them, small ones included.
-    Returns whether they are active (False without numba or with ``ICP_RL_NO_NUMBA``)."""
+def load_compiled_kernels() -> bool:
+    """Load the compiled ICP kernels now, so that every later search uses them.
+
+    Searches of at least ``LOAD_MIN_SETS`` (2^17) sets load them by themselves; smaller
+    ones use them only once loaded, because importing numba and its cached machine code
+    costs about a second once per process. Call this first when a process will run many
+    small searches (select_causal_state, a simulation study).
+
+    Returns
+    -------
+    bool
+        Whether the kernels are active: False without numba (the ``fast`` extra) or with
+        ``ICP_RL_NO_NUMBA=1``; the numpy engine then runs, with the same results.
+
+    Examples
+    --------
+    >>> from icp_rl.causal import load_compiled_kernels
+    >>> isinstance(load_compiled_kernels(), bool)
+    True
+    """
     if available():
         _kernels()
     return active()
+
+
+load = load_compiled_kernels
 
 
 def load_for(n_sets: int) -> bool:

@@ -1,4 +1,4 @@
-"""The numba-compiled kernels behind ``icp_rl.causal._kernels`` (imported on first use,
+"""The numba-compiled kernels behind ``icp_rl.causal.glm_icp._kernels`` (imported on first use,
 so that ``import icp_rl`` never pays for numba). Module-level functions, so that numba
 caches their machine code on disk.
 
