@@ -38,11 +38,22 @@ def describe_test(test_spec: str | Callable) -> str:
         "callable:" + getattr(test_spec, "__name__", type(test_spec).__name__))
 
 
-def progress_bar(total: int, progress: bool | None, desc: str) -> tqdm:
+class _NoBar:
+    """What a hidden bar needs to do: nothing (a disabled tqdm still costs ~0.2 ms)."""
+
+    def update(self, n: int = 1) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def progress_bar(total: int, progress: bool | None, desc: str) -> tqdm | _NoBar:
     """A tqdm bar over ``total`` sets on stderr; shown by default for large searches."""
     show = (total >= PROGRESS_THRESHOLD) if progress is None else bool(progress)
-    return tqdm(total=total, disable=not show_progress(show), unit="sets", desc=desc,
-                file=sys.stderr, leave=False)
+    if not show_progress(show):
+        return _NoBar()
+    return tqdm(total=total, unit="sets", desc=desc, file=sys.stderr, leave=False)
 
 
 class AcceptedSets:
