@@ -156,9 +156,20 @@ def bench_compare(args, sizes):
     icp_res = cic = None
     if not args.no_icp_rl:
         icp = import_icp_rl().icp
-        row["icp_rl"], icp_res = best_of(
-            lambda: icp(prob.X, prob.y, prob.environments, alpha=args.alpha, progress=False),
-            args.repeats)
+        from icp_rl.causal import _kernels
+
+        call = lambda: icp(prob.X, prob.y, prob.environments, alpha=args.alpha,  # noqa: E731
+                           progress=False)
+        disabled = _kernels._DISABLED
+        _kernels._DISABLED = True
+        row["numpy"], icp_res = best_of(call, args.repeats)
+        _kernels._DISABLED = disabled
+        row["icp_rl"] = row["numpy"]
+        if _kernels.load():  # a search this small uses the kernels once they are loaded
+            call()
+            row["icp_rl"], res2 = best_of(call, args.repeats)
+            assert set(res2.accepted_sets) == set(icp_res.accepted_sets)
+            row["compiled"] = row["icp_rl"]
     if not args.no_causalicp:
         cic = run_causalicp(prob.X, prob.y, prob.environments, args.alpha)
         row["causalicp"] = cic["seconds"]
@@ -184,15 +195,23 @@ def bench_compare(args, sizes):
     est = icp_res.causal_set if icp_res is not None else cic["estimate"] if cic else None
     n_acc = len(icp_res.accepted_sets) if icp_res is not None else (
         len(cic["accepted_sets"]) if cic else None)
-    ratio = (f"{row['causalicp'] / row['icp_rl']:.0f}x"
-             if "icp_rl" in row and "causalicp" in row else "-")
+    def ratio(key):
+        return (f"{row['causalicp'] / row[key]:.0f}x" if key in row and "causalicp" in row
+                else "-")
+
     ident = {True: "yes", False: "**NO**"}.get(row.get("identical"), "-")
     md = [f"### icp_rl vs causalicp 0.1.1: p = {p}, {K} environments x {m} rows, "
           f"all {2**p} sets, alpha = {args.alpha}", "",
-          table([f"icp_rl (best of {args.repeats})", "causalicp (once)", "speed-up",
-                 "accepted sets", "identical sets + estimate", "estimate", "true parents"],
-                [[fmt_s(row.get("icp_rl")), fmt_s(row.get("causalicp")), ratio, n_acc,
-                  ident, "-" if est is None else fmt_set(est), row["parents"]]])]
+          table([f"icp_rl numpy engine (best of {args.repeats})", "speed-up",
+                 f"icp_rl compiled, kernels loaded (best of {args.repeats})", "speed-up",
+                 "causalicp (once)", "accepted sets", "identical sets + estimate",
+                 "estimate", "true parents"],
+                [[fmt_s(row.get("numpy")), ratio("numpy"), fmt_s(row.get("compiled")),
+                  ratio("compiled"), fmt_s(row.get("causalicp")), n_acc, ident,
+                  "-" if est is None else fmt_set(est), row["parents"]]]),
+          "", "A search this small loads numba's kernels only if they are loaded already "
+          "(importing them costs about a second, once per process; "
+          "`icp_rl.causal._kernels.load()`, or any search of 2^17 sets or more, loads them)."]
     if args.no_causalicp:
         md += ["", "causalicp not run (`--no-causalicp`)."]
     if args.r:

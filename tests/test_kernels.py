@@ -15,6 +15,12 @@ from icp_rl.causal.moments import EnvironmentMoments
 pytestmark = pytest.mark.skipif(not _kernels.available(), reason="numba not installed")
 
 
+@pytest.fixture(autouse=True)
+def _kernels_loaded():
+    """Small searches use the kernels only once they are loaded: load them for every test."""
+    _kernels.load()
+
+
 def engine_for(seed: int, p: int = 7, K: int = 4):
     rng = np.random.default_rng(seed)
     env = np.repeat(np.arange(K), rng.integers(20, 200, size=K))
@@ -157,3 +163,23 @@ def test_whole_lattice_pass_gives_the_per_level_search(monkeypatch):
             assert batched.set_pvalues[S] == pytest.approx(p, rel=1e-9, abs=1e-300)
         np.testing.assert_allclose(batched.conf_int, levels.conf_int, rtol=1e-9, atol=1e-12)
         assert batched.notes == levels.notes
+
+
+def test_small_searches_do_not_load_numba_large_ones_do():
+    """Loading numba costs about a second once per process: a small search stays on the
+    numpy engine unless the kernels are loaded; a search of LOAD_MIN_SETS sets loads them;
+    after load() small searches run compiled too."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np, icp_rl\n"
+        "from icp_rl.causal import _kernels\n"
+        "rng = np.random.default_rng(0); env = np.repeat([0, 1], 200)\n"
+        "X = rng.normal(size=(400, 6)); y = X[:, 0] + rng.normal(size=400)\n"
+        "icp_rl.icp(X, y, env); print('numba' in sys.modules, _kernels.active())\n"
+        "_kernels.LOAD_MIN_SETS = 64; icp_rl.icp(X, y, env)\n"
+        "print('numba' in sys.modules, _kernels.active())\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split("\n")
+    assert out[:2] == ["False False", "True True"]

@@ -193,7 +193,7 @@ class LinearEngine:
         Large batches run in the compiled kernels when numba is installed
         (``icp_rl.causal._kernels``); the numpy path is the reference.
         """
-        if len(idx) < _kernels.MIN_SETS or not idx.shape[1] or not _kernels.available():
+        if len(idx) < _kernels.MIN_SETS or not idx.shape[1] or not _kernels.active():
             fit = self.pooled_fit(idx)
             means, ss = self.residual_moments(idx, fit.beta, fit.refit)
             return fit, means, ss

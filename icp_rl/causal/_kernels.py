@@ -17,8 +17,8 @@ import os
 
 import numpy as np
 
-__all__ = ["available", "gram_statistics", "gram_inverse_diagonal", "screen_statistics",
-           "MIN_SETS", "PARALLEL_MIN"]
+__all__ = ["available", "active", "load", "load_for", "LOAD_MIN_SETS", "gram_statistics",
+           "gram_inverse_diagonal", "screen_statistics", "MIN_SETS", "PARALLEL_MIN"]
 
 #: Batches smaller than this stay on the numpy path (compilation is cached on disk, but a
 #: small search gains nothing).
@@ -27,9 +27,37 @@ _DISABLED = os.environ.get("ICP_RL_NO_NUMBA", "") not in ("", "0")
 _compiled = None
 
 
+#: Searches of at least this many sets load the compiled kernels (importing numba and
+#: its cached machine code costs about a second, once per process); smaller searches
+#: use them only once they are loaded (by an earlier large search, or ``load()``).
+LOAD_MIN_SETS = 1 << 17
+
+
 def available() -> bool:
     """Whether the compiled kernels can be used (numba installed, not disabled)."""
     return not _DISABLED and importlib.util.find_spec("numba") is not None
+
+
+def active() -> bool:
+    """Whether the compiled kernels are available and already loaded in this process."""
+    return _compiled is not None and available()
+
+
+def load() -> bool:
+    """Load the compiled kernels now (import numba and its cached machine code, about a
+    second once per process) so that every later search uses them, small ones included.
+    Returns whether they are active (False without numba or with ``ICP_RL_NO_NUMBA``)."""
+    if available():
+        _kernels()
+    return active()
+
+
+def load_for(n_sets: int) -> bool:
+    """Whether a search of ``n_sets`` sets should run compiled: loads the kernels for a
+    large search, else uses them only if they are loaded already."""
+    if n_sets >= LOAD_MIN_SETS:
+        return load()
+    return active()
 
 
 def _kernels():

@@ -178,7 +178,7 @@ def approximate_pvalues(means: np.ndarray, ss: np.ndarray, sizes: np.ndarray,
     shape = (B, K)
     nk_b = np.broadcast_to(nk, shape)
     nr_b = np.broadcast_to(nr, shape)
-    if screen and B >= _kernels.MIN_SETS and _kernels.available():
+    if screen and B >= _kernels.MIN_SETS and _kernels.active():
         # The same screening in one compiled pass (numba), then the same exact tails.
         mr, vk, vr, cand_t, cand_f = _kernels.screen_statistics(means, ss, nk, SCREEN_MIN_DF)
     else:

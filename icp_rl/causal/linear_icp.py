@@ -333,10 +333,9 @@ def icp_from_moments(
     # The search is thousands of small BLAS calls: one BLAS thread each (a second thread
     # only adds wake-ups, and halves the speed when another process is busy).
     limits = _single_blas_thread()
-    compiled = test_spec == "approximate" and _kernels.available()
+    compiled = test_spec == "approximate" and _kernels.load_for(total)
     batched = (_lattice_pvalues(engine, p, m, c, sizes)
-               if total <= LATTICE_MAX and test_spec == "approximate" and not stop_if_empty
-               and _kernels.available() else None)
+               if compiled and total <= LATTICE_MAX and not stop_if_empty else None)
     try:
         for s in range(m + 1):
             chunks = ((batched[s][0],) if batched is not None
