@@ -102,3 +102,49 @@ def test_nonlinear_result_frame_and_json():
     assert set(frame.index.get_level_values("target")) == set(result.per_target)
     text = json.dumps(result.to_dict(), allow_nan=False)   # strict JSON, keep_all included
     assert json.loads(text)["model"] == "nonlinear"
+
+
+def with_noise_columns(tables, k, seed=0):
+    """Append ``k`` irrelevant i.i.d. columns (next values independent) to every table."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for t in tables:
+        n = len(t)
+        out.append(TransitionTable(
+            np.column_stack([t.observations, rng.normal(size=(n, k))]), t.actions, t.rewards,
+            np.column_stack([t.next_observations, rng.normal(size=(n, k))]),
+            environment=t.environment, state_names=t.state_names + tuple(
+                f"noise{i}" for i in range(k))))
+    return out
+
+
+def test_unbounded_large_nonlinear_search_is_refused_before_any_fit():
+    """9 searched candidates (id is left out) = 512 sets per target > 2^8: refused, with
+    the ways out named; tiny data, so without the guard the search would finish and the
+    test would fail rather than hang."""
+    tables = with_noise_columns(pendulum_like_tables(n=20), 6)
+    with pytest.raises(ValueError, match=r"512 sets per target.*preselection='random_forest'"):
+        icp_rl.select_causal_state(tables, model="nonlinear", check=False, progress=False)
+
+
+def test_preselection_model_mismatch_names_the_argument():
+    tables = pendulum_like_tables(n=30)
+    with pytest.raises(ValueError, match="preselection 'lasso' is not available with a "
+                                         "nonlinear model; valid: \\['random_forest'\\]"):
+        icp_rl.select_causal_state(tables, model="nonlinear", preselection="lasso")
+    with pytest.raises(ValueError, match="'random_forest' is not available with "
+                                         "model='linear'"):
+        icp_rl.select_causal_state(tables, preselection="random_forest")
+
+
+def test_random_forest_preselection_bounds_every_target_search():
+    """With preselection each target searches at most 2^3 sets of its top-3 variables,
+    and the causal state of the pendulum-like system is still found among 9 candidates."""
+    tables = with_noise_columns(pendulum_like_tables(n=300), 6)
+    result = icp_rl.select_causal_state(tables, model="nonlinear", progress=False,
+                                        preselection="random_forest", max_preselected=3)
+    assert set(result.state_names) == {"theta", "omega"}
+    for r in result.per_target.values():
+        assert r.preselected is not None and len(r.preselected) == 3
+        assert r.n_sets_tested <= 2**3
+    assert not result.model_irrelevance.rejected

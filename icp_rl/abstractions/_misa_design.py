@@ -162,3 +162,41 @@ def _significant_pvalues(design: _Design, target: int, candidates: Sequence[int]
     cols = list(candidates) + list(covariates) + [target]
     return environment_coefficient_pvalues(design.moments.select(np.asarray(cols)),
                                            range(len(candidates)))
+
+
+#: A nonlinear MISA search of more sets per target than this, with neither ``preselection``
+#: nor ``max_set_size`` given, is refused before any fit (each set costs 2 * n_folds
+#: regression fits: 2^10 sets of a 10-variable state take hours on 10^3-10^4 rows).
+MAX_MISA_NONLINEAR_SETS = 2**8
+NONLINEAR_PRESELECTION = ("random_forest",)
+
+
+def _check_preselection(preselection: str | None, nonlinear: bool) -> None:
+    """The preselection methods of the chosen model: the linear ones (``icp``) or the
+    random-forest importance of ``nonlinear_icp``."""
+    from ..causal.preselection import PRESELECTION_METHODS
+
+    valid = NONLINEAR_PRESELECTION if nonlinear else PRESELECTION_METHODS
+    if preselection is not None and preselection not in valid:
+        kind = "a nonlinear model" if nonlinear else "model='linear'"
+        raise ValueError(f"preselection {preselection!r} is not available with {kind}; "
+                         f"valid: {list(valid)} or None")
+
+
+def _check_nonlinear_budget(n_candidates: int, max_set_size: int | None,
+                            preselection: str | None, max_preselected: int) -> None:
+    """Refuse, before any fit, a nonlinear search the caller has not bounded whose
+    per-target set count exceeds ``MAX_MISA_NONLINEAR_SETS``."""
+    from ..causal._subsets import count_subsets
+
+    if preselection is not None or max_set_size is not None:
+        return
+    total = count_subsets(n_candidates, n_candidates)
+    if total > MAX_MISA_NONLINEAR_SETS:
+        k = max(1, min(max_preselected, MAX_MISA_NONLINEAR_SETS.bit_length() - 1))
+        raise ValueError(
+            f"the nonlinear search over {n_candidates} candidate state variables would test "
+            f"{total:,} sets per target (more than {MAX_MISA_NONLINEAR_SETS}), each with "
+            f"several regression fits; pass preselection='random_forest' (with e.g. "
+            f"max_preselected={k}: 2^{k} sets per target) or max_set_size (e.g. "
+            "max_set_size=2), or max_set_size=<number of candidates> to run the full search")

@@ -17,6 +17,8 @@ from ..causal.nonlinear_tests import (
 from ..rl.transitions import TransitionTable
 from ._misa_design import (
     _ancestor_support,
+    _check_nonlinear_budget,
+    _check_preselection,
     _Design,
     _linear_search,
     _nonlinear_search,
@@ -251,9 +253,23 @@ def select_causal_state(
         assumption the true sets' tests keep their level without thinning; it costs power
         and helps only against autocorrelated residuals (docs/rl.md, measured).
     progress : bool, optional
-    preselection : {None, "lasso", "stability", "boosting"}, optional
+    preselection : {None, "lasso", "stability", "boosting", "random_forest"}, optional
         For high-dimensional states: each ICP call first preselects ``max_preselected``
-        candidate state variables (see [`icp_rl.icp`][icp_rl.causal.linear_icp.icp]).
+        candidate state variables on the pooled data. ``"lasso"``, ``"stability"`` and
+        ``"boosting"`` with ``model="linear"`` (see [`icp_rl.icp`][icp_rl.causal.linear_icp.icp]);
+        ``"random_forest"`` (impurity importance, R's ``varSelectionRF``) with a nonlinear
+        model (see [`icp_rl.nonlinear_icp`][icp_rl.causal.nonlinear_icp.nonlinear_icp]): its
+        search then costs ``2^max_preselected`` sets per target instead of ``2^p``. A
+        nonlinear search of more than 2^8 sets per target with neither ``preselection``
+        nor ``max_set_size`` is refused before any fit (pass ``max_set_size=p`` for the
+        full search). **What it costs in guarantees**: the no-non-ancestor guarantee
+        holds when every target's preselection keeps all of its parents (Peters,
+        Buehlmann & Meinshausen 2016, on preselection); a dropped parent can make a set
+        of non-parents look invariant (a false inclusion) or every set rejected (the
+        target is then unresolved and the fallback searches all candidates).
+        ``max_set_size`` likewise keeps the guarantee only for targets with at most that
+        many parents. The model-irrelevance check runs on all variables either way, so
+        an ancestor missed this way can show there.
     max_preselected : int, default 8
     tolerance : float, default 0.1
         Margin of the nonlinear prediction-gain tests (a gain below ``tolerance`` times
@@ -329,6 +345,7 @@ def select_causal_state(
     if method == "ias" and preselection is not None:
         raise ValueError("preselection is not available with method='ias' (the Bonferroni "
                          "level counts the sets searched); pass max_set_size instead")
+    _check_preselection(preselection, regressor is not None)
     if test is None:
         test = "approximate" if regressor is None else "prediction_gain"
     rows = regressor is not None or needs_rows(test, preselection)
@@ -374,6 +391,8 @@ def select_causal_state(
     if not candidates:
         raise ValueError("every state variable is constant within every environment; there "
                          "is nothing to search over")
+    if regressor is not None:
+        _check_nonlinear_budget(len(candidates), max_set_size, preselection, max_preselected)
     selected: set[int] = set()
     visited: set[str] = set()
     per_target: dict[str, Any] = {}
