@@ -6,7 +6,13 @@ installed (`Rscript -e 'library(InvariantCausalPrediction)'` works), `run_r_icp`
 data to a temporary CSV, runs `ICP(X, Y, ExpInd, alpha, selection = "all")` (every
 subset, as the other two test them) once in `Rscript` and reads back its accepted sets
 and the seconds `system.time` gives for the ICP call alone (not R's start-up or the CSV
-read). Not run here: this machine has no R package registry (the path is untested).
+read). CRAN is not reachable from this project's machines: the figure in RESULTS.md came
+from R 4.2.2 (Debian's r-base-core) with InvariantCausalPrediction 0.7-1 rebuilt by hand
+from the public CRAN mirror on GitHub (mboost, needed only for selection="boosting",
+left out); that code is not part of this project. R 0.7-1 multiplies the smallest of the
+environments' p-values by K where 0.8, causalicp and icp_rl use K - 1 (Bonferroni over
+the K - 1 free comparisons), so it accepts sets with p-values in (alpha (K-1)/K, alpha]
+that the others reject: the accepted sets then differ by exactly those.
 """
 
 from __future__ import annotations
@@ -30,9 +36,12 @@ t <- system.time(res <- ICP(X, Y, E, alpha = as.numeric(args[2]), selection = "a
                             maxNoVariables = p, maxNoVariablesSimult = p,
                             showAcceptedSets = FALSE, showCompletion = FALSE,
                             stopIfEmpty = FALSE))[["elapsed"]]
-sets <- sapply(res$acceptedSets, function(s) paste(res$usedvariables[s] - 1, collapse = " "))
-cat(sprintf('{"seconds": %.6f, "accepted": [%s]}\n', t,
-            paste0('"', sets, '"', collapse = ", ")))
+# acceptedSets holds column indices of X (1-based), not positions in usedvariables;
+# vapply keeps "no set accepted" an empty vector (paste0 would turn it into one "")
+sets <- vapply(res$acceptedSets, function(s) paste(s - 1, collapse = " "), "")
+cat(sprintf('{"seconds": %.6f, "version": "%s", "accepted": [%s]}\n', t,
+            as.character(packageVersion("InvariantCausalPrediction")),
+            if (length(sets)) paste0('"', sets, '"', collapse = ", ") else ""))
 """
 
 
@@ -61,4 +70,5 @@ def run_r_icp(X: np.ndarray, y: np.ndarray, environments: np.ndarray,
     accepted = [frozenset(int(j) for j in s.split()) for s in r["accepted"]]
     # ICP's estimate: the intersection of the accepted sets (empty when none is accepted)
     estimate = frozenset.intersection(*accepted) if accepted else frozenset()
-    return dict(seconds=float(r["seconds"]), accepted_sets=accepted, estimate=estimate)
+    return dict(seconds=float(r["seconds"]), accepted_sets=accepted, estimate=estimate,
+                version=str(r["version"]))

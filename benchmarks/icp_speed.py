@@ -178,10 +178,12 @@ def bench_compare(args, sizes):
     if args.r and r_available():
         r_res = run_r_icp(prob.X, prob.y, prob.environments, args.alpha)
         same = icp_res is not None and set(icp_res.accepted_sets) == set(r_res["accepted_sets"])
-        r_note = (f"R's InvariantCausalPrediction (once, `system.time` of the ICP call): "
-                  f"{fmt_s(r_res['seconds'])}"
+        r_note = (f"R's InvariantCausalPrediction {r_res['version']} (once, `system.time` of "
+                  f"the ICP call, `selection = \"all\"`): {fmt_s(r_res['seconds'])}"
                   + (f", {r_res['seconds'] / row['icp_rl']:.0f}x icp_rl" if "icp_rl" in row
-                     else "") + f"; identical accepted sets: {'yes' if same else 'no'}.")
+                     else "") + f"; identical accepted sets: {'yes' if same else 'no'} "
+                  f"({len(r_res['accepted_sets'])} accepted by R; R 0.7-1 multiplies the "
+                  "smallest p-value by K, not K - 1: benchmarks/_r_runner.py).")
     notes = []
     if icp_res is not None and cic is not None:
         ours, theirs = set(icp_res.accepted_sets), set(cic["accepted_sets"])
