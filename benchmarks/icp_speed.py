@@ -145,6 +145,7 @@ def machine_info():
     if threads:
         info["thread env"] = " ".join(f"{k}={v}" for k, v in threads.items())
     info["os"] = f"{os.uname().sysname} {os.uname().release} {os.uname().machine}"
+    info["load average at start"] = " ".join(f"{v:.2f}" for v in os.getloadavg())
     return info
 
 
