@@ -226,16 +226,29 @@ def bench_compare(args, sizes):
 
 
 # ------------------------------------------------------------------------------- 2. big
+def _peak_rss_kib() -> int:
+    """This process's peak RSS (VmHWM of /proc/self/status: its own address space since
+    exec; ``ru_maxrss`` would include the parent's RSS at the fork), else ru_maxrss."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+
 def child(args):
     """Runs in a fresh interpreter: build the data, one icp call, report JSON."""
     p, K, n, seed = (int(v) for v in args.child)
     prob = make_problem(p, K, n // K, seed)
     icp = import_icp_rl().icp
-    rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    rss_before = _peak_rss_kib()
     t0 = time.perf_counter()
     res = icp(prob.X, prob.y, prob.environments, alpha=args.alpha, progress=False)
     seconds = time.perf_counter() - t0
     print(json.dumps({"seconds": seconds, "rss_before_kib": rss_before,
+                      "peak_rss_kib": _peak_rss_kib(),
                       "n_accepted": len(res.accepted_sets),
                       "estimate": sorted(int(j) for j in res.causal_set),
                       "parents": sorted(prob.parents)}))
@@ -250,12 +263,11 @@ def run_child(args, p: int, K: int, n: int):
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
     out = proc.stdout.read()
     proc.stdout.close()
-    # wait4 gives this child's own rusage; ru_maxrss is its peak RSS in KiB on Linux.
-    _, status, usage = os.wait4(proc.pid, 0)
+    _, status, _ = os.wait4(proc.pid, 0)
     if os.waitstatus_to_exitcode(status) != 0:
         return None
     r = json.loads(out.strip().splitlines()[-1])
-    return r, usage.ru_maxrss / 1024, r["rss_before_kib"] / 1024, time.perf_counter() - t0
+    return r, r["peak_rss_kib"] / 1024, r["rss_before_kib"] / 1024, time.perf_counter() - t0
 
 
 def bench_big(args, sizes):
@@ -276,10 +288,11 @@ def bench_big(args, sizes):
           f"{r['n_accepted']:,}", fmt_set(r["estimate"]), fmt_set(r["parents"]),
           ("met" if ok_t and ok_m else "**MISSED**")
           + f" ({'ok' if ok_t else 'slow'}, {'ok' if ok_m else 'memory'})"]]), "",
-        "Peak RSS is `ru_maxrss` of a child process that only builds the data and makes "
-        "this one call (`os.wait4` rusage, as `RUSAGE_CHILDREN` reports it); it includes "
-        "the interpreter, numpy and the data. causalicp is not run here: it tests sets one "
-        "by one in Python (about 2 ms per set at p = 12), so 2^20 sets would take hours."])
+        "Peak RSS is the high-water mark (`VmHWM`) of a child process that only builds the "
+        "data and makes this one call (its own address space: `ru_maxrss` would include the "
+        "parent's RSS at the fork); it includes the interpreter, numpy and the data. "
+        "causalicp is not run here: it tests sets one by one in Python (about 2 ms per set "
+        "at p = 12), so 2^20 sets would take hours."])
 
 
 def bench_huge(args, sizes):
@@ -291,15 +304,15 @@ def bench_huge(args, sizes):
             f"{n:,} rows in all")
     if args.no_icp_rl:
         return head + "\n\nskipped (`--no-icp-rl`)."
+    got = run_child(args, p, K, n)
+    if got is None:
+        return head + "\n\nchild process failed."
     slice_p = min(p, 20)
     A = np.random.default_rng(0).normal(size=(2**slice_p, 10, 12))
     A = A @ A.transpose(0, 2, 1)
     t_slice, _ = best_of(lambda A=A: np.linalg.cholesky(A), args.repeats)
     del A
     floor = t_slice * 2 ** (p - slice_p)
-    got = run_child(args, p, K, n)
-    if got is None:
-        return head + "\n\nchild process failed."
     r, peak_mib, base_mib, wall = got
     ok = r["seconds"] < 60
     return "\n".join([head, "", table(
