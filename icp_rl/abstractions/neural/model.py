@@ -382,11 +382,15 @@ def entropy(logits: torch.Tensor) -> torch.Tensor:
 
 def misa_step(net: MISANetwork, b: Batch, cfg: MISAConfig,
               update: Callable[[str, torch.Tensor], None],
-              alpha_c: float | None = None) -> dict[str, torch.Tensor]:
+              alpha_c: float | None = None,
+              auxiliary: Callable[[torch.Tensor, Batch], dict[str, torch.Tensor]] | None = None
+              ) -> dict[str, torch.Tensor]:
     """One step of Algorithm 2 (see [`NeuralMISA`][icp_rl.abstractions.neural.misa.NeuralMISA]);
     ``update(name, loss)`` steps optimiser ``name`` ("env", "shared", "classifier") on
-    ``loss``; ``alpha_c`` is this step's adversarial weight (default ``cfg.alpha_C``).
-    Returns the detached loss terms."""
+    ``loss``; ``alpha_c`` is this step's adversarial weight (default ``cfg.alpha_C``);
+    ``auxiliary(z, batch)``, when given, returns further named terms on ``z = phi(x)`` (e.g.
+    a behaviour-cloning loss) that are logged and added, as returned, to the shared
+    objective. Returns the detached loss terms."""
     alpha_c = cfg.alpha_C if alpha_c is None else alpha_c
     w_dyn, w_lat, w_rec = cfg.dynamics_weight, cfg.latent_weight, cfg.reconstruction_weight
     adv = cfg.adversary_input
@@ -434,6 +438,9 @@ def misa_step(net: MISANetwork, b: Batch, cfg: MISAConfig,
     if cfg.l1_weight > 0:
         logs["l1"] = z.abs().mean()
         total = total + cfg.l1_weight * logs["l1"]
+    for name, term in (auxiliary(z, b) if auxiliary is not None else {}).items():
+        logs[name] = term
+        total = total + term
     logits = net.classifier(adversary_features(adv, z, z2, b.r))
     if cfg.adversary_loss == "entropy":
         logs["entropy"] = entropy(logits)
