@@ -15,7 +15,7 @@ $(BIN)/python:
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e ".[dev,plot,fast,rl,mujoco,io,dask,minari,neural,docs,ot]" \
+	$(BIN)/python -m pip install --quiet -e ".[dev,plot,fast,rl,mujoco,io,dask,minari,neural,docs,ot,dmc]" \
 		stable-baselines3==2.9.2 torchrl==0.15.0
 	touch $(STAMP)
 
