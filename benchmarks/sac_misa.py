@@ -1,7 +1,8 @@
 """SAC with MISA against SAC and SAC + IRM under spurious correlations (paper Sec. 6.4).
 
 Training environments: Pendulum-v1 (or any Box-observation gym id, e.g. a dm_control task
-through shimmy with ``--env``) wrapped by ``SpuriousCorrelationWrapper``: Gaussian noise
+through shimmy with ``--env dm_control/cartpole-swingup-v0``, the paper's task; needs
+``pip install "shimmy[dm-control]"``) wrapped by ``SpuriousCorrelationWrapper``: Gaussian noise
 (sd ``--noise``) on the original dimensions, a noise-free spurious copy
 ``factor * obs[-1]`` with factors 1x and 2x, optionally a one-hot environment id (3
 slots). Held-out environment: factor 3x (never a training factor) and its own id slot.
@@ -13,12 +14,19 @@ deterministic policy.
 
     .venv/bin/python benchmarks/sac_misa.py --quick   # CPU: 3 seeds, short runs
     .venv/bin/python benchmarks/sac_misa.py --full    # GPU: 5 seeds, 100k steps (not run here)
+    # the paper's task, on a GPU (not run here; its RESULTS section is sac_misa_<task>):
+    .venv/bin/python benchmarks/sac_misa.py --full --env dm_control/cartpole-swingup-v0 \
+        --device cuda --noise 0.1
+
+dm_control tasks are state-based here (nothing is rendered); ``MUJOCO_GL`` defaults to
+``egl`` so that importing dm_control does not look for a display.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import shlex
 import sys
 import time
@@ -44,6 +52,13 @@ AGENTS = {"sac": SAC, "sac_irm": IRMSAC, "sac_misa": MISASAC}
 
 def make_env(env_id: str, factor: float, slot: int, with_id: bool, noise: float,
              seed: int) -> gym.Env:
+    if env_id.startswith("dm_control/"):
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        try:
+            import shimmy  # noqa: F401  (registers the dm_control/* ids with gymnasium)
+        except ImportError as exc:
+            raise SystemExit(f"--env {env_id} needs shimmy: pip install "
+                             "'shimmy[dm-control]'") from exc
     env = gym.make(env_id)
     if isinstance(env.observation_space, gym.spaces.Dict):   # dm_control through shimmy
         env = gym.wrappers.FlattenObservation(env)
@@ -77,7 +92,7 @@ def run_one(agent: str, with_id: bool, seed: int, args) -> dict:
                                  features_extractor_kwargs=dict(features_dim=50)),
               learning_rate=args.lr, batch_size=args.batch, buffer_size=args.steps,
               learning_starts=args.learning_starts, gamma=args.gamma, seed=seed, verbose=0,
-              device="cpu")
+              device=args.device)
     if agent == "sac_irm":
         kw["irm_weight"] = args.irm_weight
     if agent == "sac_misa":
@@ -116,7 +131,7 @@ def table(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
-def reading(rows: list[dict]) -> str:
+def reading(rows: list[dict], env_id: str = "Pendulum-v1") -> str:
     """The comparison the paper makes, computed from the runs: is MISA's gap smaller than
     SAC's by more than two standard errors of the difference?"""
     lines = ["Reading (computed from the runs above):"]
@@ -137,8 +152,11 @@ def reading(rows: list[dict]) -> str:
         lines.append(f"- {'with' if with_id else 'without'} the one-hot id: SAC gap "
                      f"{base.mean():.1f}, MISA gap {misa.mean():.1f}, difference "
                      f"{diff:.1f} ± {se:.1f}: the paper's claim is {verdict}. Plain SAC's "
-                     f"mean training return is {learned:.0f} (Pendulum: about -1200 for a "
-                     "random policy, above -200 when solved).")
+                     f"mean training return is {learned:.0f}" + (
+                         " (Pendulum: about -1200 for a random policy, above -200 when "
+                         "solved)." if env_id.startswith("Pendulum") else "."))
+    if not env_id.startswith("Pendulum"):
+        return "\n".join(lines)
     means = {a: np.mean([r["train_return"] for r in rows if r["agent"] == a])
              for a in AGENTS if any(r["agent"] == a for r in rows)}
     failed = [f"{a} ({m:.0f})" for a, m in means.items() if m < -800]
@@ -169,6 +187,7 @@ def main(argv=None) -> int:
     ap.add_argument("--l1", type=float, default=1e-5)
     ap.add_argument("--alpha-c", type=float, default=0.1)
     ap.add_argument("--eval-episodes", type=int, default=3)
+    ap.add_argument("--device", default="cpu", help="torch device of the agents (cuda on a GPU)")
     ap.add_argument("--json", help="save every run as JSON")
     ap.add_argument("--quiet", action="store_true")
     ap.add_argument("--no-results", action="store_true", help="do not update RESULTS.md")
@@ -199,7 +218,8 @@ def main(argv=None) -> int:
                   "--quick --json FILE` saved in that file (total = the runs' training "
                   "time).") if args.from_json else ""
     text = "\n".join([
-        "## SAC with MISA under spurious correlations (paper Sec. 6.4, reduced)", "",
+        "## SAC with MISA under spurious correlations (paper Sec. 6.4, reduced)"
+        + ("" if args.env == "Pendulum-v1" else f": {args.env}"), "",
         f"Command: `{command}`.{provenance} {machine_line()} {args.env}, {args.steps} "
         f"environment steps per run (both training environments counted, one gradient "
         f"step per vectorised step), batch {args.batch}, lr {args.lr:g}, "
@@ -212,10 +232,12 @@ def main(argv=None) -> int:
         f"alpha_C {args.alpha_c:g}. Mean ± standard error over seeds.", "",
         table(rows),
     ])
-    text += "\n\n" + reading(rows)
+    text += "\n\n" + reading(rows, args.env)
     print(text)
     if not args.no_results:
-        write_section("sac_misa", text)
+        section = "sac_misa" if args.env == "Pendulum-v1" else "sac_misa_" + "".join(
+            c if c.isalnum() else "_" for c in args.env.split("/")[-1])
+        write_section(section, text)
     return 0
 
 
