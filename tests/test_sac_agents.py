@@ -53,3 +53,33 @@ def test_agents_train_and_use_both_environments(cls):
     if cls is MISASAC:
         assert model.actor.features_extractor is model.critic.features_extractor
         assert model.heads.classifier[0].weight.grad is not None
+
+
+class _Float64Observations(gym.ObservationWrapper):
+    """Pendulum with a float64 Box, as dm_control tasks come through shimmy."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        space = env.observation_space
+        self.observation_space = gym.spaces.Box(space.low.astype(np.float64),
+                                                space.high.astype(np.float64),
+                                                dtype=np.float64)
+
+    def observation(self, observation):
+        return np.asarray(observation, dtype=np.float64)
+
+
+def test_misa_agent_trains_on_float64_observations():
+    th.set_num_threads(1)
+    venv = DummyVecEnv([
+        (lambda f=f, i=i: SpuriousCorrelationWrapper(
+            _Float64Observations(gym.make("Pendulum-v1")), source_dim=-1, factor=f,
+            noise_sd=0.1, seed=i))
+        for i, f in enumerate((1.0, 2.0))])
+    assert venv.observation_space.dtype == np.float64
+    kw = dict(policy_kwargs=dict(net_arch=[16], features_extractor_class=LinearEncoder,
+                                 features_extractor_kwargs=dict(features_dim=8)),
+              learning_starts=20, batch_size=16, seed=0, verbose=0)
+    model = MISASAC("MlpPolicy", venv, **kw)
+    model.learn(60)  # the auxiliary heads used to fail on float64 rows (dtype mismatch)
+    assert model.heads.classifier[0].weight.grad is not None

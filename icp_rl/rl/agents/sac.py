@@ -220,7 +220,10 @@ class MISASAC(SAC):
         data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
         env_idx = th.as_tensor(self.replay_buffer.last_env_indices, device=self.device)
         heads, encoder = self.heads, self.actor.features_extractor
-        x, a, x2, r = data.observations, data.actions, data.next_observations, data.rewards
+        # the replay buffer keeps the observation space's dtype (float64 for dm_control
+        # through shimmy); SB3 casts to float32 in preprocess_obs, these heads read raw rows
+        x, x2 = data.observations.float(), data.next_observations.float()
+        a, r = data.actions, data.rewards
         z, z2 = encoder(x), encoder(x2)
         h_pred = th.zeros(len(x), self.h_dim, device=self.device)
         for e in th.unique(env_idx).tolist():
