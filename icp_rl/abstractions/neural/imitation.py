@@ -316,7 +316,7 @@ class IRMBehaviourCloning(_PooledHead, IRMModel):
     environment's risk (the action loss, plus any model terms the config weights) at a dummy
     scale ``w = 1`` of the predictions, penalty ``mean_e |dR_e/dw|^2`` weighted by
     ``config.irm_weight`` after ``config.irm_anneal_steps`` steps (see
-    [`IRMModel`][icp_rl.abstractions.neural.baselines.IRMModel]).
+    ``icp_rl.abstractions.neural.IRMModel``).
 
     Parameters
     ----------
