@@ -284,6 +284,8 @@ def parse(argv) -> argparse.Namespace:
     ap.add_argument("--json", help="save every run as JSON")
     ap.add_argument("--quiet", action="store_true")
     ap.add_argument("--no-results", action="store_true", help="do not update RESULTS.md")
+    ap.add_argument("--figure", help="file name of the figure in benchmarks/figures "
+                    "(default imitation_cameras.png, imitation_cameras_full.png with --full)")
     args = ap.parse_args(argv)
     full = {"seeds": 5, "expert_steps": 100_000, "expert_hidden": 256, "expert_batch": 256,
             "episodes": 11, "episode_steps": 1000,
@@ -331,7 +333,7 @@ def main(argv=None) -> int:
             Path(args.json).write_text(json.dumps(rows, indent=1))
     seconds = time.perf_counter() - t0
     FIGURES.mkdir(exist_ok=True)
-    figure = FIGURES / f"imitation_cameras{'_full' if args.full else ''}.png"
+    figure = FIGURES / (args.figure or f"imitation_cameras{'_full' if args.full else ''}.png")
     plot(rows, data, figure)
     argv_used = sys.argv[1:] if argv is None else list(argv)
     command = shlex.join(["MUJOCO_GL=" + os.environ["MUJOCO_GL"], "python",
