@@ -292,7 +292,7 @@ def parse(argv) -> argparse.Namespace:
             "size": 64, "steps": 20_000, "batch": 128, "conv_layers": 4, "conv_channels": 32,
             "z_dim": 50, "h_dim": 50, "hidden": 200}
     quick = {"seeds": 3, "expert_steps": 9_000, "expert_hidden": 128, "expert_batch": 128,
-             "episodes": 4, "episode_steps": 400,
+             "episodes": 8, "episode_steps": 400,
              "size": 32, "steps": 1_200, "batch": 32, "conv_layers": 2, "conv_channels": 16,
              "z_dim": 32, "h_dim": 16, "hidden": 64}
     for key, value in (full if args.full else quick).items():
