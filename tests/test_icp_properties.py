@@ -157,3 +157,23 @@ def test_combination_chunks_enumerate_every_set_once_in_order(monkeypatch, array
             want = np.array(list(itertools.combinations(range(p), s)), dtype=np.int8)
             assert got.dtype == np.int8
             np.testing.assert_array_equal(got, want.reshape(len(want), s))
+
+
+@pytest.mark.parametrize("p", [1, 6, 63, 70])  # bit masks up to 63 columns, a matrix above
+def test_max_excluding_is_the_largest_pvalue_of_the_sets_without_each_variable(p):
+    from icp_rl.causal._subsets import SetPValues
+
+    rng = np.random.default_rng(p)
+    idx = [np.zeros((1, 0), dtype=np.int8)]  # the empty set, then random sets of sizes 1-3
+    for s in range(1, min(p, 3) + 1):
+        sets = {tuple(sorted(rng.choice(p, size=s, replace=False))) for _ in range(40)}
+        idx.append(np.array(sorted(sets), dtype=np.int8))
+    pv = [rng.uniform(size=len(a)) for a in idx]
+    store = SetPValues(p, idx, pv)
+    want = np.zeros(p)
+    for a, v in zip(idx, pv):
+        for row, value in zip(a.tolist(), v):
+            for j in range(p):
+                if j not in row:
+                    want[j] = max(want[j], value)
+    np.testing.assert_array_equal(store.max_excluding(), want)

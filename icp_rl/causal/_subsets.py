@@ -148,10 +148,19 @@ class SetPValues(Mapping):
             for start in range(0, len(pv), step):
                 block = idx[start:start + step]
                 v = pv[start:start + step]
-                member = np.zeros((len(v), self._p), dtype=bool)
-                if block.shape[1]:
+                if not block.shape[1]:
+                    best = np.maximum(best, v.max())
+                elif self._p <= 63:  # members as bits of one integer per set
+                    bits = np.bitwise_or.reduce(np.left_shift(1, block.astype(np.int64)),
+                                                axis=1)
+                    for j in range(self._p):
+                        out = v[(bits >> j) & 1 == 0]
+                        if len(out):
+                            best[j] = max(best[j], out.max())
+                else:
+                    member = np.zeros((len(v), self._p), dtype=bool)
                     np.put_along_axis(member, block.astype(np.intp), True, axis=1)
-                best = np.maximum(best, np.where(member, -np.inf, v[:, None]).max(axis=0))
+                    best = np.maximum(best, np.where(member, -np.inf, v[:, None]).max(axis=0))
         return np.maximum(best, 0.0)
 
 
