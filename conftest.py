@@ -11,7 +11,7 @@ if importlib.util.find_spec("gymnasium") is None:
 elif importlib.util.find_spec("pygame") is None:  # rendering examples (the rl extra has it)
     collect_ignore.append("icp_rl/rl/envs/rich.py")
 if importlib.util.find_spec("numba") is None:
-    collect_ignore.append("icp_rl/causal/_kernels_numba.py")
+    collect_ignore.append("icp_rl/causal/glm_icp/_kernels_numba.py")
 if importlib.util.find_spec("torch") is None:
     collect_ignore.append("icp_rl/abstractions/neural")
 if importlib.util.find_spec("torch") is None or \
