@@ -247,6 +247,8 @@ def run(task: Task, n_per_env: int, seed: int, method: str,
         "check_rejected": None if result.model_irrelevance is None
         else bool(result.model_irrelevance.rejected),
         "state": sorted(chosen), "seconds": seconds,
+        "forward": sorted(f"{u} -> {v}" for u, v, s in result.graph.edges(data="source")
+                          if s == "forward"),
     }
 
 

@@ -15,8 +15,18 @@ from ..causal import icp, invariant_ancestry_search, nonlinear_icp
 from ..causal.ancestry import ancestry_from_search
 from ..causal.glm_icp.block import icp_from_block
 from ..causal.moments import EnvironmentMoments
-from ..causal.nonlinear_tests import GAIN_TOLERANCE, environment_folds, relevance_pvalues
-from ..causal.regression_tests import environment_coefficient_pvalues
+from ..causal.nonlinear_tests import (
+    GAIN_TOLERANCE,
+    environment_folds,
+    one_hot,
+    out_of_fold_predictions,
+    prediction_gain_pvalue,
+    relevance_pvalues,
+)
+from ..causal.regression_tests import (
+    environment_coefficient_pvalues,
+    nested_f_test_from_moments,
+)
 from ..rl.logged import TransitionMoments, table_moments
 from ..rl.transitions import TransitionTable
 from .causal_state import REWARD
@@ -162,6 +172,30 @@ def _significant_pvalues(design: _Design, target: int, candidates: Sequence[int]
     cols = list(candidates) + list(covariates) + [target]
     return environment_coefficient_pvalues(design.moments.select(np.asarray(cols)),
                                            range(len(candidates)))
+
+
+def _forward_pvalues(design: _Design, target: int, kept: Sequence[int],
+                     tested: Sequence[int], regressor: Any = None, n_folds: int = 2,
+                     seed: int = 0, tolerance: float = GAIN_TOLERANCE) -> np.ndarray:
+    """p-value of each column in ``tested``, one at a time, for predicting ``target`` beyond
+    the columns ``kept``: the model-irrelevance check's own test restricted to one excluded
+    variable. Linear: the pooled F-test with environment intercepts (one coefficient for
+    every environment), from the moments. Nonlinear: the cross-fitted prediction-gain
+    test given ``kept`` and the environment dummies, at the check's ``tolerance``."""
+    kept, tested = list(kept), list(tested)
+    if regressor is None:
+        out = np.ones(len(tested))
+        for i, j in enumerate(tested):
+            m = design.moments.select(np.asarray(kept + [j, target]))
+            out[i] = nested_f_test_from_moments(m, range(len(kept)), [len(kept)]).pvalue
+        return out
+    folds = environment_folds(design.codes, n_folds, seed)
+    y = design.Z[:, target]
+    A = np.column_stack([design.Z[:, kept], one_hot(design.codes)])
+    loss_a = (y - out_of_fold_predictions(regressor, A, y, folds, seed)) ** 2
+    return np.array([prediction_gain_pvalue(A, design.Z[:, [j]], y, regressor, folds, seed,
+                                            tolerance, loss_without_b=loss_a)
+                     for j in tested])
 
 
 #: A nonlinear MISA search of more sets per target than this, with neither ``preselection``

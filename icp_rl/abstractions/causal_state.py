@@ -59,7 +59,10 @@ class CausalStateResult:
         The fallback used for unresolved targets.
     fallback_pvalues : mapping str -> mapping str -> float
         For targets resolved by ``on_rejected="significant"``: the p-value of every
-        candidate in the regression with environment-specific coefficients.
+        candidate in the regression with environment-specific coefficients (leave-one-out
+        gains with a nonlinear model). Keys ``"<target> [forward <k>]"``: the k-th forward
+        step of a target the check still flags, each excluded variable's p-value given the
+        selected state (edges it adds have ``source="forward"``).
     model_irrelevance : ModelIrrelevanceResult or None
         [`model_irrelevance_test`][icp_rl.abstractions.model_irrelevance.model_irrelevance_test]
         of the selected state on the same data (None when it was not run).

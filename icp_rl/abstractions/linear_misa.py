@@ -20,6 +20,7 @@ from ._misa_design import (
     _check_nonlinear_budget,
     _check_preselection,
     _Design,
+    _forward_pvalues,
     _linear_search,
     _nonlinear_search,
     _significant_pvalues,
@@ -247,7 +248,20 @@ def select_causal_state(
         (``result.model_irrelevance``; nonlinear with a nonlinear model). When it rejects,
         the targets the state fails to predict (at the check's Bonferroni level) are added
         to ``unresolved`` and resolved with ``on_rejected``, and the search goes on from
-        any new variable, until the check passes or nothing changes.
+        any new variable, until the check passes or nothing changes. With
+        ``"significant"``, when that adds nothing new, a **forward step** follows: for
+        each target the check still flags, each excluded state variable is tested alone
+        by the check's own test given the selected state and the actions (linear: pooled
+        F-test with environment intercepts, one coefficient for every environment;
+        nonlinear: prediction gain given the environment dummies, at ``tolerance``), and
+        the most significant is added at ``alpha_per_test / m**2`` (m candidate state
+        variables: up to m steps of m tests). Recorded as ``fallback_pvalues["<target>
+        [forward <k>]"]``, edges with ``source="forward"`` and in ``unresolved``. It
+        makes the state one the check accepts where it can, greedily; it does not carry
+        ICP's no-non-ancestor guarantee (a non-parent standing in for several parents
+        can be the best single predictor). Pooled rather than environment-specific fits,
+        so that an environment-scaled copy of a variable, which predicts as well as the
+        variable within each environment, is not preferred to it.
     every : int, default 1
         Keep every ``every``-th transition of each episode first. Under the Markov
         assumption the true sets' tests keep their level without thinning; it costs power
@@ -443,6 +457,35 @@ def select_causal_state(
     def column_of(target: str) -> int:
         return design.reward if target == REWARD else design.next_state(names.index(target))
 
+    state_candidates = [c for c in candidates if c < d]
+    forward_level = alpha_per_test / max(1, len(state_candidates)) ** 2
+    forward_steps: dict[str, int] = {}
+
+    def step_forward(targets: Sequence[str]) -> None:
+        # One step per target the check still flags: the excluded candidate that the
+        # check's own test finds most predictive beyond the selected state (and actions).
+        for target in targets:
+            pool = [c for c in state_candidates if c not in selected]
+            if not pool:
+                return
+            kept = sorted(selected) + (actions_cols if actions != "ignore" else [])
+            pv = _forward_pvalues(design, column_of(target), kept, pool, regressor,
+                                  n_folds, seed, tolerance)
+            step = forward_steps[target] = forward_steps.get(target, 0) + 1
+            fallback_pvalues[f"{target} [forward {step}]"] = {
+                design.names[c]: float(p) for c, p in zip(pool, pv)}
+            best = int(np.argmin(pv))
+            if pv[best] > forward_level:
+                unresolved[target] += (f"; forward step {step}: no excluded variable "
+                                       f"significant (smallest p = {pv[best]:.3g} > "
+                                       f"{forward_level:.3g})")
+                continue
+            unresolved[target] += (f"; forward step {step} (the check's test given the "
+                                   f"selected state) took {design.names[pool[best]]} "
+                                   f"(p = {pv[best]:.3g})")
+            i = candidates.index(pool[best])
+            add_parents(target, [i], {i: float(pv[best])}, "forward")
+
     irrelevance = None
     while True:
         while stack:
@@ -502,13 +545,12 @@ def select_causal_state(
         level = alpha / len(irrelevance.pvalues)
         flagged = [t for t, p in irrelevance.pvalues.items() if p <= level]
         flagged = [REWARD if t == REWARD else t[len("next "):] for t in flagged]
-        flagged = [t for t in flagged if t not in unresolved]
-        if not flagged:
-            break
         before = set(selected)
-        for target in flagged:
+        for target in [t for t in flagged if t not in unresolved]:
             fall_back(target, column_of(target), "the model-irrelevance check finds that "
                       "excluded variables predict it beyond the selected state")
+        if selected == before and on_rejected == "significant":
+            step_forward(flagged)   # the leave-one-out fallback added nothing new
         if selected == before:
             break
     for j in selected:

@@ -369,7 +369,8 @@ def prediction_gain_pvalue(A: np.ndarray, B: np.ndarray, y: np.ndarray, regresso
                            folds: list[np.ndarray], seed: int,
                            tolerance: float = GAIN_TOLERANCE,
                            loss_with_b: np.ndarray | None = None,
-                           reference_loss: np.ndarray | None = None) -> float:
+                           reference_loss: np.ndarray | None = None,
+                           loss_without_b: np.ndarray | None = None) -> float:
     """One-sided test that the columns B improve cross-fitted predictions of y from A.
 
     Both regressions (y on A, y on [A, B]) are cross-fitted on ``folds``; with per-row
@@ -396,7 +397,8 @@ def prediction_gain_pvalue(A: np.ndarray, B: np.ndarray, y: np.ndarray, regresso
     cross-validated comparison). The test concerns the conditional *mean* of y given A:
     environments that change only the spread of y given X_S are not detected.
 
-    ``loss_with_b`` may pass precomputed ``l_AB`` (to reuse one fit of [A, B]).
+    ``loss_with_b`` may pass precomputed ``l_AB`` (to reuse one fit of [A, B]), and
+    ``loss_without_b`` precomputed ``l_A`` (to test several B against one A).
     ``reference_loss`` calibrates the margin on the approximation floor, so that a set
     missing a parent is not excused by its own large error.
 
@@ -415,7 +417,8 @@ def prediction_gain_pvalue(A: np.ndarray, B: np.ndarray, y: np.ndarray, regresso
         raise ValueError(f"tolerance must be a finite number >= 0, got {tolerance!r}")
     A = np.asarray(A, dtype=np.float64).reshape(len(y), -1)
     B = np.asarray(B, dtype=np.float64).reshape(len(y), -1)
-    loss_a = (y - _cross_fitted(regressor, A, y, folds, seed)) ** 2
+    loss_a = (y - _cross_fitted(regressor, A, y, folds, seed)) ** 2 \
+        if loss_without_b is None else np.asarray(loss_without_b)
     if loss_with_b is None:
         loss_with_b = (y - _cross_fitted(regressor, np.column_stack([A, B]), y, folds,
                                          seed)) ** 2
