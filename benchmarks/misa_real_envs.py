@@ -173,6 +173,8 @@ def set_physics(env: gym.Env, physics: dict[str, Any]) -> None:
     if unknown:
         raise ValueError(f"unknown physics settings {sorted(unknown)}; valid: "
                          "['density', 'gravity']")
+    if not physics:
+        return   # nothing to set (and a classic-control env has no MuJoCo model)
     model = env.unwrapped.model
     if "density" in physics:
         model.opt.density = float(physics["density"])
