@@ -49,6 +49,7 @@ def test_physics_settings_survive_resets(bench):
     env = gym.make("Swimmer-v5")
     bench.set_physics(env, {"density": 2000})
     env.reset(seed=0)
+    env.action_space.seed(0)
     env.step(env.action_space.sample())
     env.reset()
     assert env.unwrapped.model.opt.density == 2000
@@ -65,6 +66,7 @@ def test_ground_truth_every_observed_dimension_is_a_parent_of_the_reward(bench):
     assert task.causal == task.state_names and len(task.causal) == 8
     env = gym.make("Swimmer-v5")
     env.reset(seed=0)
+    env.action_space.seed(0)   # the 30 random steps, hence the state, are fixed
     sim = env.unwrapped
     for _ in range(30):
         env.step(env.action_space.sample())
