@@ -29,6 +29,20 @@ from .training import _NeuralModel
 __all__ = ["SingleEnvironmentMISA", "PooledModel", "IRMModel"]
 
 
+def select_one_environment(model: Any, envs: list[tuple[Any, TransitionTable]]
+                           ) -> list[tuple[Any, TransitionTable]]:
+    """The environment a single-environment model trains on: ``model.environment``, else
+    its first known label, else the data's first; it is then fixed on the model."""
+    wanted = model.environment if model.environment is not None else (
+        model.environment_labels[0] if model.environment_labels else envs[0][0])
+    kept = [(label, table) for label, table in envs if label == wanted]
+    if not kept:
+        raise ValueError(f"environment {wanted!r} is not in the data "
+                         f"(it holds {[label for label, _ in envs]})")
+    model.environment = kept[0][0]
+    return kept
+
+
 class SingleEnvironmentMISA(NeuralMISA):
     """MISA fitted on the transitions of one environment only ("MISA - 1 env").
 
@@ -72,14 +86,7 @@ class SingleEnvironmentMISA(NeuralMISA):
 
     def _select(self, envs: list[tuple[Any, TransitionTable]]
                 ) -> list[tuple[Any, TransitionTable]]:
-        wanted = self.environment if self.environment is not None else (
-            self.environment_labels[0] if self.environment_labels else envs[0][0])
-        kept = [(label, table) for label, table in envs if label == wanted]
-        if not kept:
-            raise ValueError(f"environment {wanted!r} is not in the data "
-                             f"(it holds {[label for label, _ in envs]})")
-        self.environment = kept[0][0]
-        return kept
+        return select_one_environment(self, envs)
 
     def _init_kwargs(self) -> dict[str, Any]:
         return {"environment": self.environment}

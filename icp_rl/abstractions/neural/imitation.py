@@ -33,7 +33,7 @@ import numpy as np
 import torch
 
 from ...rl.transitions import TransitionTable
-from .baselines import IRMModel, PooledModel
+from .baselines import IRMModel, PooledModel, select_one_environment
 from .config import MISAConfig, split_environments
 from .misa import NeuralMISA
 from .model import Batch, MISANetwork, misa_eval_terms, misa_step, mlp, mse
@@ -301,14 +301,7 @@ class SingleEnvironmentBehaviourCloning(PooledBehaviourCloning):
 
     def _select(self, envs: list[tuple[Any, TransitionTable]]
                 ) -> list[tuple[Any, TransitionTable]]:
-        wanted = self.environment if self.environment is not None else (
-            self.environment_labels[0] if self.environment_labels else envs[0][0])
-        kept = [(label, table) for label, table in envs if label == wanted]
-        if not kept:
-            raise ValueError(f"environment {wanted!r} is not in the data "
-                             f"(it holds {[label for label, _ in envs]})")
-        self.environment = kept[0][0]
-        return kept
+        return select_one_environment(self, envs)
 
 
 class IRMBehaviourCloning(_PooledHead, IRMModel):
