@@ -144,23 +144,40 @@ class SetPValues(Mapping):
         """For each variable j, the largest p-value among sets not containing j."""
         best = np.zeros(self._p)
         step = 1 << 16  # chunks bound the temporaries (a level can hold millions of sets)
+        if self._p > 63:
+            for idx, pv in self.levels():
+                for start in range(0, len(pv), step):
+                    block, v = idx[start:start + step], pv[start:start + step]
+                    member = np.zeros((len(v), self._p), dtype=bool)
+                    if block.shape[1]:
+                        np.put_along_axis(member, block.astype(np.intp), True, axis=1)
+                    best = np.maximum(best, np.where(member, -np.inf, v[:, None]).max(axis=0))
+            return np.maximum(best, 0.0)
+        # Members as the bits of one integer per set; small levels are pooled into one
+        # block, so a search of a few thousand sets costs a handful of array operations.
+        shifts = np.arange(self._p, dtype=np.int64)
+        pending: list[tuple[np.ndarray, np.ndarray]] = []
+        n_pending = 0
+
+        def flush() -> None:
+            nonlocal best
+            bits = np.concatenate([b for b, _ in pending])
+            v = np.concatenate([w for _, w in pending])
+            member = ((bits[:, None] >> shifts) & 1).astype(bool)
+            best = np.maximum(best, np.where(member, -np.inf, v[:, None]).max(axis=0))
+
         for idx, pv in self.levels():
             for start in range(0, len(pv), step):
-                block = idx[start:start + step]
-                v = pv[start:start + step]
-                if not block.shape[1]:
-                    best = np.maximum(best, v.max())
-                elif self._p <= 63:  # members as bits of one integer per set
-                    bits = np.bitwise_or.reduce(np.left_shift(1, block.astype(np.int64)),
-                                                axis=1)
-                    for j in range(self._p):
-                        out = v[(bits >> j) & 1 == 0]
-                        if len(out):
-                            best[j] = max(best[j], out.max())
-                else:
-                    member = np.zeros((len(v), self._p), dtype=bool)
-                    np.put_along_axis(member, block.astype(np.intp), True, axis=1)
-                    best = np.maximum(best, np.where(member, -np.inf, v[:, None]).max(axis=0))
+                block, v = idx[start:start + step], pv[start:start + step]
+                bits = (np.bitwise_or.reduce(np.left_shift(1, block.astype(np.int64)), axis=1)
+                        if block.shape[1] else np.zeros(len(v), dtype=np.int64))
+                pending.append((bits, v))
+                n_pending += len(v)
+                if n_pending >= step:
+                    flush()
+                    pending, n_pending = [], 0
+        if pending:
+            flush()
         return np.maximum(best, 0.0)
 
 

@@ -16,6 +16,7 @@ of a plain QR fit on the rows. Without rows they are reported as ill-conditioned
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -30,7 +31,7 @@ from ..moments import EnvironmentMoments
 from . import _kernels
 from ._row_factors import RowFactors, factor_fit
 
-__all__ = ["LinearEngine", "PooledFit", "REFIT_TOLERANCE", "EXACT_FIT_ROUNDING"]
+__all__ = ["LinearEngine", "PooledFit", "PaddedStatistics", "REFIT_TOLERANCE", "EXACT_FIT_ROUNDING"]
 
 _EPS = np.finfo(np.float64).eps
 #: A Gram-matrix fit whose estimated relative error exceeds this is refitted from the rows.
@@ -57,6 +58,19 @@ class PooledFit:
         return PooledFit(self.beta[mask], self.kept[mask], self.rss[mask], self.rank[mask],
                          None if self.L is None else self.L[mask], self.refit[mask],
                          self.suspect[mask])
+
+
+class PaddedStatistics(NamedTuple):
+    """Compiled fits of sets of mixed sizes, padded: set ``b`` is ``idx[b, :sizes[b]]``."""
+
+    idx: np.ndarray  # (B, m) column indices, 0 beyond a set's size
+    sizes: np.ndarray  # (B,)
+    beta: np.ndarray  # (B, m), 0 beyond a set's size
+    kept: np.ndarray  # (B, m) bool, False beyond a set's size
+    rss: np.ndarray  # (B,)
+    means: np.ndarray  # (B, K) per-environment residual means
+    ss: np.ndarray  # (B, K) per-environment residual sums of squares
+    bad: np.ndarray  # (B,) bool: the Gram fit is not reliable (refit from the rows)
 
 
 class LinearEngine:
@@ -208,15 +222,9 @@ class LinearEngine:
             means[fit.refit], ss[fit.refit] = m2, s2
         return fit, means, ss
 
-    def pooled_statistics_levels(
-        self, levels: list[np.ndarray]
-    ) -> list[tuple[PooledFit, np.ndarray, np.ndarray]]:
-        """``pooled_statistics`` of several batches (each ``(B_i, s_i)``) in one compiled
-        pass (needs the compiled kernels): the sets are padded to the largest size, fitted
-        together, then split back; refits from the rows are done per batch as usual.
-        For small searches, where per-batch overheads would dominate."""
-        if not levels:
-            return []
+    def padded_statistics(self, levels: list[np.ndarray]) -> PaddedStatistics:
+        """The compiled fits of several batches (each ``(B_i, s_i)``) in one pass, the sets
+        padded to the largest size (needs the compiled kernels)."""
         width = max(idx.shape[1] for idx in levels)
         total = sum(len(idx) for idx in levels)
         padded = np.zeros((total, width), dtype=np.int64)
@@ -229,6 +237,19 @@ class LinearEngine:
         beta, kept, rss, min_pivot, means, ss = _kernels.gram_statistics(
             self.G, self.Gk, self.dmean, padded, ALIAS_TOLERANCE, sizes)
         bad = self._unreliable(beta, rss, min_pivot, self.G[-1, -1])
+        return PaddedStatistics(padded, sizes, beta, kept, rss, means, ss, bad)
+
+    def pooled_statistics_levels(
+        self, levels: list[np.ndarray], padded: PaddedStatistics | None = None
+    ) -> list[tuple[PooledFit, np.ndarray, np.ndarray]]:
+        """``pooled_statistics`` of several batches (each ``(B_i, s_i)``) in one compiled
+        pass (``padded_statistics``, or the one given), split back by batch; refits from
+        the rows are done per batch as usual. For small searches, where per-batch
+        overheads would dominate."""
+        if not levels:
+            return []
+        st = self.padded_statistics(levels) if padded is None else padded
+        beta, kept, rss, means, ss, bad = st.beta, st.kept, st.rss, st.means, st.ss, st.bad
         out = []
         at = 0
         for idx in levels:
@@ -252,6 +273,25 @@ class LinearEngine:
                 m[fit.refit], q[fit.refit] = m2, q2
             out.append((fit, m, q))
         return out
+
+    def padded_coefficients(self, st: PaddedStatistics, rows: np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``coefficients`` of the padded sets ``rows`` of ``st`` (none refitted): columns
+        beyond a set's size get coefficient 0 and standard error ``inf``."""
+        idx, sizes, kept = st.idx[rows], st.sizes[rows], st.kept[rows]
+        ratio = self.coefficient_ratio(idx)
+        with np.errstate(over="ignore", invalid="ignore"):
+            coef = np.where(kept, st.beta[rows] * ratio, 0.0)
+        dof = self.n - kept.sum(axis=1) - 1
+        rss = st.rss[rows]
+        sigma2 = np.where(dof > 0, rss / np.maximum(dof, 1), np.inf)
+        inv_diag = _kernels.gram_inverse_diagonal(self.G, idx, ALIAS_TOLERANCE, sizes)
+        with np.errstate(invalid="ignore", over="ignore"):
+            se = np.sqrt(np.maximum(sigma2[:, None] * inv_diag, 0.0)) * ratio
+        se = np.where(kept, se, np.inf)
+        with np.errstate(over="ignore", invalid="ignore"):
+            intercept = self.mean[self.p] - np.einsum("bs,bs->b", coef, self.mean[idx])
+        return coef, se, intercept
 
     def _rest_grams(self) -> list[np.ndarray]:
         if self._rest_G is None:

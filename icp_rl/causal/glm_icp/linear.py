@@ -163,12 +163,18 @@ def _search(engine: LinearEngine, accepted: AcceptedSets, alpha: float, test_spe
 
     def test_chunk(idx: np.ndarray) -> np.ndarray:
         full_idx = _with_covariates(idx, p, c)
-        pv, fit = (batched[idx.shape[1]][1:] if batched is not None
-                   else _set_pvalues(engine, full_idx, test_spec, sizes, rows))
+        if batched is not None:
+            _, pv, fit, coefficients = batched[idx.shape[1]]
+        else:
+            (pv, fit), coefficients = _set_pvalues(engine, full_idx, test_spec, sizes,
+                                                   rows), None
         keep = pv > alpha
         if keep.any():
-            coef, se, intercept = engine.coefficients(full_idx[keep], fit.select(keep))
-            accepted.add(idx[keep], coef[:, c:], se[:, c:], intercept)
+            if coefficients is not None:  # computed with the whole lattice
+                accepted.add(idx[keep], *coefficients)
+            else:
+                coef, se, intercept = engine.coefficients(full_idx[keep], fit.select(keep))
+                accepted.add(idx[keep], coef[:, c:], se[:, c:], intercept)
         return pv
 
     bar = progress_bar(total, progress, "ICP")
@@ -176,7 +182,7 @@ def _search(engine: LinearEngine, accepted: AcceptedSets, alpha: float, test_spe
     # only adds wake-ups, and halves the speed when another process is busy).
     limits = _single_blas_thread()
     compiled = test_spec == "approximate" and _kernels.load_for(total)
-    batched = (_lattice_pvalues(engine, p, m, c, sizes)
+    batched = (_lattice_pvalues(engine, p, m, c, sizes, alpha)
                if compiled and total <= LATTICE_MAX and not stop_if_empty else None)
 
     def chunks(s: int):
@@ -254,17 +260,37 @@ def _lattice_levels(p: int, m: int) -> tuple[np.ndarray, ...]:
     return levels
 
 
-def _lattice_pvalues(engine: LinearEngine, p: int, m: int, c: int, sizes: np.ndarray):
+def _lattice_pvalues(engine: LinearEngine, p: int, m: int, c: int, sizes: np.ndarray,
+                     alpha: float):
     """Approximate-test p-values and fits of every set of up to ``m`` columns at once:
-    ``[(idx, pv, fit)]`` by set size."""
+    ``[(idx, pv, fit, coefficients of the accepted sets or None)]`` by set size."""
     levels = _lattice_levels(p, m)
-    stats = engine.pooled_statistics_levels([_with_covariates(idx, p, c) for idx in levels])
-    exact = np.concatenate([engine.exact_fits(_with_covariates(idx, p, c), fit)
-                            for idx, (fit, _, _) in zip(levels, stats)])
-    pv = approximate_pvalues(np.concatenate([mk for _, mk, _ in stats]),
-                             np.concatenate([q for _, _, q in stats]), sizes, exact)
+    full = [_with_covariates(idx, p, c) for idx in levels]
+    st = engine.padded_statistics(full)
     bounds = np.cumsum([0] + [len(idx) for idx in levels])
-    return [(idx, pv[bounds[s]:bounds[s + 1]], stats[s][0]) for s, idx in enumerate(levels)]
+    if st.bad.any():  # some sets are refitted from the rows: level by level
+        stats = engine.pooled_statistics_levels(full, st)
+        exact = np.concatenate([engine.exact_fits(f, fit) for f, (fit, _, _) in
+                                zip(full, stats)])
+        pv = approximate_pvalues(np.concatenate([mk for _, mk, _ in stats]),
+                                 np.concatenate([q for _, _, q in stats]), sizes, exact)
+        return [(idx, pv[bounds[s]:bounds[s + 1]], stats[s][0], None)
+                for s, idx in enumerate(levels)]
+    # No refit: no suspect fit either, so a fit is exact at the rounding level of y.
+    exact = st.rss <= engine.rounding_level(len(st.rss))
+    pv = approximate_pvalues(st.means, st.ss, sizes, exact)
+    keep = pv > alpha
+    coef, se, intercept = engine.padded_coefficients(st, keep)
+    at = np.concatenate([[0], np.cumsum(keep)])  # position among the accepted sets
+    out = []
+    for s, idx in enumerate(levels):
+        lo, hi, w = bounds[s], bounds[s + 1], s + c
+        k = st.kept[lo:hi, :w]
+        none = np.zeros(hi - lo, dtype=bool)
+        fit = PooledFit(st.beta[lo:hi, :w], k, st.rss[lo:hi], k.sum(axis=1), None, none, none)
+        a, b = at[lo], at[hi]
+        out.append((idx, pv[lo:hi], fit, (coef[a:b, c:w], se[a:b, c:w], intercept[a:b])))
+    return out
 
 
 def _set_pvalues(engine: LinearEngine, idx: np.ndarray, test_spec, sizes: np.ndarray,
