@@ -72,6 +72,13 @@ class PaddedStatistics(NamedTuple):
     ss: np.ndarray  # (B, K) per-environment residual sums of squares
     bad: np.ndarray  # (B,) bool: the Gram fit is not reliable (refit from the rows)
 
+    def fit(self, rows: np.ndarray) -> PooledFit:
+        """The Gram fits of the padded sets ``rows`` (none refitted, none suspect)."""
+        kept = self.kept[rows]
+        none = np.zeros(len(kept), dtype=bool)
+        return PooledFit(self.beta[rows], kept, self.rss[rows], kept.sum(axis=1), None, none,
+                         none)
+
 
 class LinearEngine:
     """Pooled and per-environment regression statistics for candidate sets.
@@ -240,15 +247,11 @@ class LinearEngine:
         return PaddedStatistics(padded, sizes, beta, kept, rss, means, ss, bad)
 
     def pooled_statistics_levels(
-        self, levels: list[np.ndarray], padded: PaddedStatistics | None = None
+        self, levels: list[np.ndarray], st: PaddedStatistics
     ) -> list[tuple[PooledFit, np.ndarray, np.ndarray]]:
-        """``pooled_statistics`` of several batches (each ``(B_i, s_i)``) in one compiled
-        pass (``padded_statistics``, or the one given), split back by batch; refits from
-        the rows are done per batch as usual. For small searches, where per-batch
-        overheads would dominate."""
-        if not levels:
-            return []
-        st = self.padded_statistics(levels) if padded is None else padded
+        """``pooled_statistics`` of several batches (each ``(B_i, s_i)``) from their
+        ``padded_statistics`` ``st``, split back by batch; refits from the rows are done per
+        batch as usual. For small searches, where per-batch overheads would dominate."""
         beta, kept, rss, means, ss, bad = st.beta, st.kept, st.rss, st.means, st.ss, st.bad
         out = []
         at = 0
@@ -273,25 +276,6 @@ class LinearEngine:
                 m[fit.refit], q[fit.refit] = m2, q2
             out.append((fit, m, q))
         return out
-
-    def padded_coefficients(self, st: PaddedStatistics, rows: np.ndarray
-                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``coefficients`` of the padded sets ``rows`` of ``st`` (none refitted): columns
-        beyond a set's size get coefficient 0 and standard error ``inf``."""
-        idx, sizes, kept = st.idx[rows], st.sizes[rows], st.kept[rows]
-        ratio = self.coefficient_ratio(idx)
-        with np.errstate(over="ignore", invalid="ignore"):
-            coef = np.where(kept, st.beta[rows] * ratio, 0.0)
-        dof = self.n - kept.sum(axis=1) - 1
-        rss = st.rss[rows]
-        sigma2 = np.where(dof > 0, rss / np.maximum(dof, 1), np.inf)
-        inv_diag = _kernels.gram_inverse_diagonal(self.G, idx, ALIAS_TOLERANCE, sizes)
-        with np.errstate(invalid="ignore", over="ignore"):
-            se = np.sqrt(np.maximum(sigma2[:, None] * inv_diag, 0.0)) * ratio
-        se = np.where(kept, se, np.inf)
-        with np.errstate(over="ignore", invalid="ignore"):
-            intercept = self.mean[self.p] - np.einsum("bs,bs->b", coef, self.mean[idx])
-        return coef, se, intercept
 
     def _rest_grams(self) -> list[np.ndarray]:
         if self._rest_G is None:
@@ -370,11 +354,13 @@ class LinearEngine:
             return (unit[idx] / unit[p]) * (ms[p] / ms[idx])
 
     def coefficients(
-        self, idx: np.ndarray, fit: PooledFit
+        self, idx: np.ndarray, fit: PooledFit, sizes: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Coefficients, standard errors and intercepts in the original units.
 
-        Aliased columns get coefficient 0 and standard error ``inf`` (not identified).
+        Aliased columns get coefficient 0 and standard error ``inf`` (not identified). With
+        ``sizes`` the sets are padded (``PaddedStatistics.fit``, compiled path): columns
+        beyond a set's size are not kept, so they get 0 and ``inf`` too.
         """
         ratio = self.coefficient_ratio(idx)
         with np.errstate(over="ignore", invalid="ignore"):
@@ -384,7 +370,7 @@ class LinearEngine:
         if fit.L is not None:
             inv_diag = inverse_diagonal(fit.L, fit.kept)
         else:  # compiled path; refitted rows come from the factors
-            inv_diag = _kernels.gram_inverse_diagonal(self.G, idx, ALIAS_TOLERANCE)
+            inv_diag = _kernels.gram_inverse_diagonal(self.G, idx, ALIAS_TOLERANCE, sizes)
             if fit.refit.any():
                 _, _, _, L2 = factor_fit(self.factors().pooled, idx[fit.refit], self.p)
                 inv_diag[fit.refit] = inverse_diagonal(L2, fit.kept[fit.refit])

@@ -267,9 +267,9 @@ def _lattice_pvalues(engine: LinearEngine, p: int, m: int, c: int, sizes: np.nda
     levels = _lattice_levels(p, m)
     full = [_with_covariates(idx, p, c) for idx in levels]
     st = engine.padded_statistics(full)
+    stats = engine.pooled_statistics_levels(full, st)
     bounds = np.cumsum([0] + [len(idx) for idx in levels])
     if st.bad.any():  # some sets are refitted from the rows: level by level
-        stats = engine.pooled_statistics_levels(full, st)
         exact = np.concatenate([engine.exact_fits(f, fit) for f, (fit, _, _) in
                                 zip(full, stats)])
         pv = approximate_pvalues(np.concatenate([mk for _, mk, _ in stats]),
@@ -280,16 +280,13 @@ def _lattice_pvalues(engine: LinearEngine, p: int, m: int, c: int, sizes: np.nda
     exact = st.rss <= engine.rounding_level(len(st.rss))
     pv = approximate_pvalues(st.means, st.ss, sizes, exact)
     keep = pv > alpha
-    coef, se, intercept = engine.padded_coefficients(st, keep)
+    coef, se, intercept = engine.coefficients(st.idx[keep], st.fit(keep), st.sizes[keep])
     at = np.concatenate([[0], np.cumsum(keep)])  # position among the accepted sets
     out = []
     for s, idx in enumerate(levels):
-        lo, hi, w = bounds[s], bounds[s + 1], s + c
-        k = st.kept[lo:hi, :w]
-        none = np.zeros(hi - lo, dtype=bool)
-        fit = PooledFit(st.beta[lo:hi, :w], k, st.rss[lo:hi], k.sum(axis=1), None, none, none)
-        a, b = at[lo], at[hi]
-        out.append((idx, pv[lo:hi], fit, (coef[a:b, c:w], se[a:b, c:w], intercept[a:b])))
+        a, b, w = at[bounds[s]], at[bounds[s + 1]], s + c
+        out.append((idx, pv[bounds[s]:bounds[s + 1]], stats[s][0],
+                    (coef[a:b, c:w], se[a:b, c:w], intercept[a:b])))
     return out
 
 
