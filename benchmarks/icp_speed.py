@@ -166,7 +166,8 @@ def bench_compare(args, sizes):
         row["numpy"], icp_res = best_of(call, args.repeats)
         _kernels._DISABLED = disabled
         row["icp_rl"] = row["numpy"]
-        if _kernels.load():  # a search this small uses the kernels once they are loaded
+        # a search this small uses the kernels once they are loaded
+        if _kernels.load_compiled_kernels():
             call()
             row["icp_rl"], res2 = best_of(call, args.repeats)
             assert set(res2.accepted_sets) == set(icp_res.accepted_sets)

@@ -18,7 +18,7 @@ pytestmark = pytest.mark.skipif(not _kernels.available(), reason="numba not inst
 @pytest.fixture(autouse=True)
 def _kernels_loaded():
     """Small searches use the kernels only once they are loaded: load them for every test."""
-    _kernels.load()
+    _kernels.load_compiled_kernels()
 
 
 def engine_for(seed: int, p: int = 7, K: int = 4):
@@ -168,7 +168,7 @@ def test_whole_lattice_pass_gives_the_per_level_search(monkeypatch):
 def test_small_searches_do_not_load_numba_large_ones_do():
     """Loading numba costs about a second once per process: a small search stays on the
     numpy engine unless the kernels are loaded; a search of LOAD_MIN_SETS sets loads them;
-    after load() small searches run compiled too."""
+    after load_compiled_kernels() small searches run compiled too."""
     import subprocess
     import sys
 

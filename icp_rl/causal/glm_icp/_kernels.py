@@ -17,7 +17,7 @@ import os
 
 import numpy as np
 
-__all__ = ["available", "active", "load_compiled_kernels", "load", "load_for",
+__all__ = ["available", "active", "load_compiled_kernels", "load_for",
            "LOAD_MIN_SETS", "gram_statistics", "gram_inverse_diagonal", "screen_statistics",
            "MIN_SETS", "PARALLEL_MIN"]
 
@@ -30,7 +30,7 @@ _compiled = None
 
 #: Searches of at least this many sets load the compiled kernels (importing numba and
 #: its cached machine code costs about a second, once per process); smaller searches
-#: use them only once they are loaded (by an earlier large search, or ``load()``).
+#: use them only once they are loaded (by an earlier large search, or ``load_compiled_kernels()``).
 LOAD_MIN_SETS = 1 << 17
 
 
@@ -69,14 +69,11 @@ def load_compiled_kernels() -> bool:
     return active()
 
 
-load = load_compiled_kernels
-
-
 def load_for(n_sets: int) -> bool:
     """Whether a search of ``n_sets`` sets should run compiled: loads the kernels for a
     large search, else uses them only if they are loaded already."""
     if n_sets >= LOAD_MIN_SETS:
-        return load()
+        return load_compiled_kernels()
     return active()
 
 
@@ -96,15 +93,17 @@ def _kernels():
 PARALLEL_MIN = 16384
 
 
-def _run(name: str, B: int, *args) -> None:
+def _run(name: str, B: int, inputs: tuple, outputs: tuple) -> None:
+    """Kernel ``name`` over a batch of ``B`` sets, writing into ``outputs``: on this thread
+    for small batches, else split into chunks over numba's threads."""
     parallel, serial = _kernels()[name]
     if B < PARALLEL_MIN:
-        serial(*args[:-1], *args[-1])
+        serial(*inputs, *outputs)
         return
     import numba
 
     n_chunks = max(1, min(B, 8 * numba.get_num_threads()))
-    parallel(*args[:-1], n_chunks, *args[-1])
+    parallel(*inputs, n_chunks, *outputs)
 
 
 def _sizes(idx: np.ndarray, sizes: np.ndarray | None) -> np.ndarray:
@@ -131,9 +130,10 @@ def gram_statistics(G: np.ndarray, Gk: np.ndarray, dmean: np.ndarray, idx: np.nd
     min_pivot = np.empty(B)
     means = np.empty((B, K))
     ss = np.empty((B, K))
-    _run("statistics", B, np.ascontiguousarray(G), np.ascontiguousarray(Gk),
-         np.ascontiguousarray(dmean), np.ascontiguousarray(idx, dtype=np.int64),
-         _sizes(idx, sizes), float(tol), (beta, kept, rss, min_pivot, means, ss))
+    _run("statistics", B, (np.ascontiguousarray(G), np.ascontiguousarray(Gk),
+                           np.ascontiguousarray(dmean), np.ascontiguousarray(idx, dtype=np.int64),
+                           _sizes(idx, sizes), float(tol)),
+         (beta, kept, rss, min_pivot, means, ss))
     return beta, kept, rss, min_pivot, means, ss
 
 
@@ -142,8 +142,9 @@ def gram_inverse_diagonal(G: np.ndarray, idx: np.ndarray, tol: float,
     """Diagonal of the inverse scaled Gram block of each set's kept columns (0 if aliased
     or beyond the set's size)."""
     out = np.empty(idx.shape)
-    _run("inverse_diagonal", len(idx), np.ascontiguousarray(G),
-         np.ascontiguousarray(idx, dtype=np.int64), _sizes(idx, sizes), float(tol), (out,))
+    _run("inverse_diagonal", len(idx), (np.ascontiguousarray(G),
+                                         np.ascontiguousarray(idx, dtype=np.int64),
+                                         _sizes(idx, sizes), float(tol)), (out,))
     return out
 
 
@@ -153,6 +154,7 @@ def screen_statistics(means: np.ndarray, ss: np.ndarray, sizes: np.ndarray, min_
     B, K = means.shape
     out = [np.empty((B, K)) for _ in range(3)] + [np.empty((B, K), dtype=bool)
                                                    for _ in range(2)]
-    _run("screen", B, np.ascontiguousarray(means), np.ascontiguousarray(ss),
-         np.ascontiguousarray(sizes, dtype=np.float64), float(min_df), tuple(out))
+    _run("screen", B, (np.ascontiguousarray(means), np.ascontiguousarray(ss),
+                       np.ascontiguousarray(sizes, dtype=np.float64), float(min_df)),
+         tuple(out))
     return tuple(out)
