@@ -144,38 +144,33 @@ class SetPValues(Mapping):
         """For each variable j, the largest p-value among sets not containing j."""
         best = np.zeros(self._p)
         step = 1 << 16  # chunks bound the temporaries (a level can hold millions of sets)
-        if self._p > 63:
-            for idx, pv in self.levels():
-                for start in range(0, len(pv), step):
-                    block, v = idx[start:start + step], pv[start:start + step]
-                    member = np.zeros((len(v), self._p), dtype=bool)
-                    if block.shape[1]:
-                        np.put_along_axis(member, block.astype(np.intp), True, axis=1)
-                    best = np.maximum(best, np.where(member, -np.inf, v[:, None]).max(axis=0))
-            return np.maximum(best, 0.0)
-        # Members as the bits of one integer per set; small levels are pooled into one
-        # block, so a search of a few thousand sets costs a handful of array operations.
         shifts = np.arange(self._p, dtype=np.int64)
+
+        def members(block: np.ndarray) -> np.ndarray:  # (B, p) bool
+            if self._p <= 63 and block.shape[1]:  # the bits of one integer per set
+                bits = np.bitwise_or.reduce(np.left_shift(1, block.astype(np.int64)), axis=1)
+                return ((bits[:, None] >> shifts) & 1).astype(bool)
+            member = np.zeros((len(block), self._p), dtype=bool)
+            if block.shape[1]:
+                np.put_along_axis(member, block.astype(np.intp), True, axis=1)
+            return member
+
+        # Small levels are pooled into one block, so that a search of a few thousand sets
+        # costs a handful of array operations.
         pending: list[tuple[np.ndarray, np.ndarray]] = []
-        n_pending = 0
 
         def flush() -> None:
             nonlocal best
-            bits = np.concatenate([b for b, _ in pending])
+            member = np.concatenate([m for m, _ in pending])
             v = np.concatenate([w for _, w in pending])
-            member = ((bits[:, None] >> shifts) & 1).astype(bool)
             best = np.maximum(best, np.where(member, -np.inf, v[:, None]).max(axis=0))
+            pending.clear()
 
         for idx, pv in self.levels():
             for start in range(0, len(pv), step):
-                block, v = idx[start:start + step], pv[start:start + step]
-                bits = (np.bitwise_or.reduce(np.left_shift(1, block.astype(np.int64)), axis=1)
-                        if block.shape[1] else np.zeros(len(v), dtype=np.int64))
-                pending.append((bits, v))
-                n_pending += len(v)
-                if n_pending >= step:
+                pending.append((members(idx[start:start + step]), pv[start:start + step]))
+                if sum(len(v) for _, v in pending) >= step:
                     flush()
-                    pending, n_pending = [], 0
         if pending:
             flush()
         return np.maximum(best, 0.0)
