@@ -205,7 +205,17 @@ class MISABehaviourCloning(_ActionHead, NeuralMISA):
 
 
 class _PooledHead(_ActionHead):
-    """The action term among the pooled model's predictions."""
+    """The action head on a pooled model (pooled or IRM): its constructor, and the action
+    term among the model's predictions."""
+
+    def __init__(self, observation_shape: int | Sequence[int], action_dim: int,
+                 n_environments: int | None = None, config: MISAConfig | None = None, *,
+                 head_hidden: Sequence[int] = (200, 200), bc_weight: float = 1.0) -> None:
+        self._setup_head(head_hidden, bc_weight)
+        super().__init__(observation_shape, action_dim, n_environments, config)
+
+    def _init_kwargs(self) -> dict[str, Any]:
+        return {**super()._init_kwargs(), **self._head_kwargs()}
 
     def _predictions(self, b: Batch) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
         out = super()._predictions(b)  # type: ignore[misc]
@@ -245,15 +255,6 @@ class PooledBehaviourCloning(_PooledHead, PooledModel):
 
     _kind = "pooled_bc"
     _init_kwargs_names = ("n_environments", "head_hidden", "bc_weight")
-
-    def __init__(self, observation_shape: int | Sequence[int], action_dim: int,
-                 n_environments: int | None = None, config: MISAConfig | None = None, *,
-                 head_hidden: Sequence[int] = (200, 200), bc_weight: float = 1.0) -> None:
-        self._setup_head(head_hidden, bc_weight)
-        super().__init__(observation_shape, action_dim, n_environments, config)
-
-    def _init_kwargs(self) -> dict[str, Any]:
-        return {**super()._init_kwargs(), **self._head_kwargs()}
 
 
 class SingleEnvironmentBehaviourCloning(PooledBehaviourCloning):
@@ -333,12 +334,3 @@ class IRMBehaviourCloning(_PooledHead, IRMModel):
 
     _kind = "irm_bc"
     _init_kwargs_names = ("n_environments", "head_hidden", "bc_weight")
-
-    def __init__(self, observation_shape: int | Sequence[int], action_dim: int,
-                 n_environments: int | None = None, config: MISAConfig | None = None, *,
-                 head_hidden: Sequence[int] = (200, 200), bc_weight: float = 1.0) -> None:
-        self._setup_head(head_hidden, bc_weight)
-        super().__init__(observation_shape, action_dim, n_environments, config)
-
-    def _init_kwargs(self) -> dict[str, Any]:
-        return {**super()._init_kwargs(), **self._head_kwargs()}
