@@ -56,7 +56,6 @@ def test_icp_results_do_not_depend_on_the_path(monkeypatch):
     y = X[:, 0] + 0.5 * X[:, 1] + rng.normal(size=1200)
     X[:, 9] = y + rng.normal(size=1200) + (env == 2)
     X[:, 8] = X[:, 0] + 1e-7 * rng.normal(size=1200)  # near-collinear: refitted by QR
-    monkeypatch.setattr(_kernels, "MIN_SETS", 1)
     fast = icp_rl.icp(X, y, env, alpha=0.01)
     monkeypatch.setattr(_kernels, "_DISABLED", True)
     slow = icp_rl.icp(X, y, env, alpha=0.01)
@@ -76,13 +75,22 @@ def test_compiled_screening_gives_the_exhaustive_pvalues(monkeypatch):
     sizes = np.array([60, 400, 3000, 25])
     means = rng.normal(size=(5000, 4)) * rng.choice([0.01, 0.2, 2.0], size=(5000, 1))
     ss = rng.chisquare(sizes - 1, size=(5000, 4)) * rng.choice([0.5, 1.0, 3.0], size=(5000, 4))
-    monkeypatch.setattr(_kernels, "MIN_SETS", 1)
-    fast = approximate_pvalues(means, ss, sizes, screen=True)
-    slow = approximate_pvalues(means, ss, sizes, screen=False)
+    # degenerate statistics: zero variances (equal and different means), an infinite F
+    means[:3], ss[:3] = 0.0, 0.0
+    means[3, 0], ss[3] = 1.0, 0.0
+    ss[4, 1] = 0.0
+    means[5], ss[5, 1:] = 0.0, 0.0  # the rest has variance 0: F = inf in environment 0
+    exact = rng.random(5000) < 0.05
+    fast = approximate_pvalues(means, ss, sizes, exact, screen=True)
+    slow = approximate_pvalues(means, ss, sizes, exact, screen=False)
     # the compiled rest moments sum in another order: p-values of 1e-190 differ at 1e-12
     np.testing.assert_allclose(fast, slow, rtol=1e-9, atol=0)
+    assert fast[0] == slow[0] and fast[3] == slow[3] == 0.0
+    monkeypatch.setattr(_kernels, "PARALLEL_MIN", 1)  # chunks over numba's threads
+    np.testing.assert_array_equal(approximate_pvalues(means, ss, sizes, exact), fast)
     monkeypatch.setattr(_kernels, "_DISABLED", True)
-    np.testing.assert_allclose(approximate_pvalues(means, ss, sizes), slow, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(approximate_pvalues(means, ss, sizes, exact), slow, rtol=1e-12,
+                               atol=0)
 
 
 def test_padded_batches_and_thread_split_match_per_size(monkeypatch):
@@ -140,9 +148,11 @@ def test_prefix_reuse_matches_a_fresh_factor_per_set():
         np.testing.assert_allclose(a[back], b, rtol=1e-12, atol=1e-15)
 
 
-def test_whole_lattice_pass_gives_the_per_level_search(monkeypatch):
-    """Small searches run every set in one compiled pass; the result is the per-level
-    search's, refits from the rows included."""
+@pytest.mark.parametrize("ill_conditioned", [False, True])
+def test_whole_lattice_pass_gives_the_per_level_search(monkeypatch, ill_conditioned):
+    """Small searches run every set in one compiled pass (accepted sets added at once,
+    per-variable p-values from the compiled kernel; with refits from the rows, level by
+    level); the result is the per-level search's."""
     from icp_rl.causal.glm_icp import linear as linear_icp
 
     rng = np.random.default_rng(9)
@@ -150,19 +160,55 @@ def test_whole_lattice_pass_gives_the_per_level_search(monkeypatch):
     X = rng.normal(size=(900, 8)) + (env[:, None] == 2)
     y = X[:, 0] - X[:, 1] + rng.normal(size=900)
     X[:, 7] = y + rng.normal(size=900) * (1 + env)
-    X[:, 6] = X[:, 1] + 1e-8 * rng.normal(size=900)  # ill-conditioned: refitted by QR
+    if ill_conditioned:
+        X[:, 6] = X[:, 1] + 1e-8 * rng.normal(size=900)  # refitted by QR
     Z = rng.normal(size=(900, 1))
-    for kwargs in ({}, {"covariates": Z}, {"max_set_size": 3}):
-        batched = icp_rl.icp(X, y, env, alpha=0.05, **kwargs)
+    one_pass = []
+    lattice_log = linear_icp._lattice_log
+    for kwargs in ({}, {"covariates": Z}, {"max_set_size": 3}, {"alpha": 1e-9}):
+        kwargs = {"alpha": 0.05, **kwargs}
+        monkeypatch.setattr(linear_icp, "_lattice_log",
+                            lambda *a: one_pass.append(1) or lattice_log(*a))
+        batched = icp_rl.icp(X, y, env, **kwargs)
         monkeypatch.setattr(linear_icp, "LATTICE_MAX", 0)
-        levels = icp_rl.icp(X, y, env, alpha=0.05, **kwargs)
+        levels = icp_rl.icp(X, y, env, **kwargs)
         monkeypatch.undo()
-        assert set(batched.accepted_sets) == set(levels.accepted_sets)
+        assert len(batched.accepted_sets) > 0
+        assert list(batched.accepted_sets) == list(levels.accepted_sets)
         assert batched.causal_set == levels.causal_set
         for S, p in levels.set_pvalues.items():
             assert batched.set_pvalues[S] == pytest.approx(p, rel=1e-9, abs=1e-300)
+        np.testing.assert_allclose(batched.pvalues, levels.pvalues, rtol=1e-9, atol=1e-300)
         np.testing.assert_allclose(batched.conf_int, levels.conf_int, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(batched.maximin, levels.maximin, rtol=1e-9, atol=1e-12)
         assert batched.notes == levels.notes
+    assert len(one_pass) == (0 if ill_conditioned else 4)  # refits: level by level
+
+
+def test_compiled_max_excluding_gives_the_store_s():
+    """Per-variable p-values of padded sets (compiled) equal ``SetPValues.max_excluding``,
+    ties, the empty set and a variable in every set included."""
+    from icp_rl.causal._subsets import SetPValues
+
+    rng = np.random.default_rng(3)
+    p = 9
+    levels = [next(combination_chunks(p, s, 1 << 12)) for s in range(p + 1)]
+    for trial in range(3):
+        pvs = [np.round(rng.uniform(size=len(idx)), 2) for idx in levels]  # ties
+        use = levels if trial < 2 else [idx[(idx == 0).any(axis=1)] for idx in levels[1:]]
+        pvs = pvs if trial < 2 else [pv[(idx == 0).any(axis=1)] for idx, pv in
+                                     zip(levels[1:], pvs[1:])]
+        padded = np.zeros((sum(map(len, use)), p), dtype=np.int64)
+        sizes = np.concatenate([np.full(len(idx), idx.shape[1]) for idx in use])
+        at = 0
+        for idx in use:
+            padded[at:at + len(idx), :idx.shape[1]] = idx
+            at += len(idx)
+        ref = SetPValues(p, list(use), list(pvs)).max_excluding()
+        got = _kernels.max_excluding(padded, sizes, np.concatenate(pvs), p)
+        np.testing.assert_array_equal(got, ref)
+        if trial == 2:
+            assert got[0] == 0.0  # every set holds column 0
 
 
 def test_small_searches_do_not_load_numba_large_ones_do():
@@ -183,3 +229,44 @@ def test_small_searches_do_not_load_numba_large_ones_do():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.split("\n")
     assert out[:2] == ["False False", "True True"]
+
+
+def test_accepted_sets_added_at_once_or_level_by_level_agree():
+    """``AcceptedSets.add_padded`` (the whole-lattice pass) keeps what ``add`` per size
+    keeps: counts, intersection, interval hull, the sets and their coefficients."""
+    from icp_rl.causal.glm_icp.search import AcceptedSets
+
+    rng = np.random.default_rng(11)
+    p = 6
+    levels = [next(combination_chunks(p, s, 1 << 10)) for s in range(p + 1)]
+    picked = [idx[rng.random(len(idx)) < 0.4] for idx in levels]
+    picked[0] = levels[0]  # the empty set is accepted
+    picked[3] = levels[3][:0]  # no set of size 3 is
+    coef = [rng.normal(size=idx.shape) for idx in picked]
+    se = [rng.uniform(0.1, 1, size=idx.shape) for idx in picked]
+    se[2][0, 0] = np.inf  # an aliased column
+    icpt = [rng.normal(size=len(idx)) for idx in picked]
+    one, many = AcceptedSets(p, 0.05), AcceptedSets(p, 0.05)
+    for args in zip(picked, coef, se, icpt):
+        if len(args[0]):
+            one.add(*args)
+    A = sum(map(len, picked))
+    padded = np.zeros((A, p), dtype=np.int64)
+    pc, ps = np.zeros((A, p)), np.zeros((A, p))
+    at = 0
+    for idx, c, e in zip(picked, coef, se):
+        B, s = idx.shape
+        padded[at:at + B, :s], pc[at:at + B, :s], ps[at:at + B, :s] = idx, c, e
+        at += B
+    sizes = np.concatenate([np.full(len(idx), idx.shape[1]) for idx in picked])
+    many.add_padded(picked, padded, sizes, pc, ps, np.concatenate(icpt))
+    assert many.n == one.n == A
+    np.testing.assert_array_equal(many.count, one.count)
+    np.testing.assert_array_equal(many.intersection, one.intersection)
+    np.testing.assert_array_equal(many.lower, one.lower)
+    np.testing.assert_array_equal(many.upper, one.upper)
+    a, b = one.coefficients(), many.coefficients()
+    assert list(a.sets) == list(b.sets)
+    np.testing.assert_array_equal(a.intercept, b.intercept)
+    np.testing.assert_array_equal(a.estimate, b.estimate)
+    np.testing.assert_array_equal(a.std_error, b.std_error)

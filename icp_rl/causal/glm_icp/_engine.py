@@ -196,10 +196,25 @@ class LinearEngine:
         return PooledFit(beta, kept, rss, kept.sum(axis=1), L, refit, bad)
 
     def pooled_fit(self, idx: np.ndarray) -> PooledFit:
-        """Pooled OLS of y on [1, X_S] for each row of ``idx`` (B x s column indices)."""
+        """Pooled OLS of y on [1, X_S] for each row of ``idx`` (B x s column indices).
+
+        With the compiled kernels loaded, every batch is fitted by them (a few sets cost
+        microseconds there and a fraction of a millisecond in numpy's stacked calls)."""
+        if idx.shape[1] and _kernels.active():
+            return self._compiled_statistics(idx)[0]
         fit = self._fit(self.G, idx, None)
         self._count(fit, idx)
         return fit
+
+    def _compiled_statistics(self, idx: np.ndarray):
+        """The compiled fits of ``idx`` (refits done) and their per-environment residual
+        means and sums of squares as the kernels computed them (before any refit)."""
+        beta, kept, rss, min_pivot, means, ss = _kernels.gram_statistics(
+            self.G, self.Gk, self.dmean, idx, ALIAS_TOLERANCE)
+        gram = (beta, kept, rss, None, self._unreliable(beta, rss, min_pivot, self.G[-1, -1]))
+        fit = self._fit(self.G, idx, None, gram)
+        self._count(fit, idx)
+        return fit, means, ss
 
     def _count(self, fit: PooledFit, idx: np.ndarray) -> None:
         self.n_refit += int(fit.refit.sum())
@@ -211,18 +226,14 @@ class LinearEngine:
     def pooled_statistics(self, idx: np.ndarray) -> tuple[PooledFit, np.ndarray, np.ndarray]:
         """Pooled fits and per-environment residual means and sums of squares (B, K).
 
-        Large batches run in the compiled kernels when numba is installed
+        Batches run in the compiled kernels once they are loaded
         (``icp_rl.causal.glm_icp._kernels``); the numpy path is the reference.
         """
-        if len(idx) < _kernels.MIN_SETS or not idx.shape[1] or not _kernels.active():
+        if not idx.shape[1] or not _kernels.active():
             fit = self.pooled_fit(idx)
             means, ss = self.residual_moments(idx, fit.beta, fit.refit)
             return fit, means, ss
-        beta, kept, rss, min_pivot, means, ss = _kernels.gram_statistics(
-            self.G, self.Gk, self.dmean, idx, ALIAS_TOLERANCE)
-        gram = (beta, kept, rss, None, self._unreliable(beta, rss, min_pivot, self.G[-1, -1]))
-        fit = self._fit(self.G, idx, None, gram)
-        self._count(fit, idx)
+        fit, means, ss = self._compiled_statistics(idx)
         if fit.refit.any():
             m2, s2 = self.residual_moments(idx[fit.refit], fit.beta[fit.refit],
                                            np.ones(int(fit.refit.sum()), dtype=bool))

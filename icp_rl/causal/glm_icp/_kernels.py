@@ -14,16 +14,15 @@ from __future__ import annotations
 
 import importlib.util
 import os
+from typing import NamedTuple
 
 import numpy as np
 
 __all__ = ["available", "active", "load_compiled_kernels", "load_for",
-           "LOAD_MIN_SETS", "gram_statistics", "gram_inverse_diagonal", "screen_statistics",
-           "MIN_SETS", "PARALLEL_MIN"]
+           "LOAD_MIN_SETS", "gram_statistics", "gram_inverse_diagonal", "screen_candidates",
+           "combine_candidates", "ScreenedCandidates", "max_excluding",
+           "PARALLEL_MIN"]
 
-#: Batches smaller than this stay on the numpy path (compilation is cached on disk, but a
-#: small search gains nothing).
-MIN_SETS = 2048
 _DISABLED = os.environ.get("ICP_RL_NO_NUMBA", "") not in ("", "0")
 _compiled = None
 
@@ -84,7 +83,8 @@ def _kernels():
 
         _compiled = {"statistics": (k.statistics, k.statistics_serial),
                      "inverse_diagonal": (k.inverse_diagonal, k.inverse_diagonal_serial),
-                     "screen": (k.screen, k.screen_serial)}
+                     "screen": (k.screen, k.screen_serial),
+                     "combine": k.combine, "max_excluding": k.max_excluding}
     return _compiled
 
 
@@ -93,17 +93,21 @@ def _kernels():
 PARALLEL_MIN = 16384
 
 
-def _run(name: str, B: int, inputs: tuple, outputs: tuple) -> None:
+def _n_chunks(B: int) -> int:
+    import numba
+
+    return max(1, min(B, 8 * numba.get_num_threads()))
+
+
+def _run(name: str, B: int, inputs: tuple, outputs: tuple, n_chunks: int | None = None
+         ) -> None:
     """Kernel ``name`` over a batch of ``B`` sets, writing into ``outputs``: on this thread
-    for small batches, else split into chunks over numba's threads."""
+    for small batches, else split into ``n_chunks`` chunks over numba's threads."""
     parallel, serial = _kernels()[name]
     if B < PARALLEL_MIN:
         serial(*inputs, *outputs)
         return
-    import numba
-
-    n_chunks = max(1, min(B, 8 * numba.get_num_threads()))
-    parallel(*inputs, n_chunks, *outputs)
+    parallel(*inputs, _n_chunks(B) if n_chunks is None else n_chunks, *outputs)
 
 
 def _sizes(idx: np.ndarray, sizes: np.ndarray | None) -> np.ndarray:
@@ -148,13 +152,72 @@ def gram_inverse_diagonal(G: np.ndarray, idx: np.ndarray, tol: float,
     return out
 
 
-def screen_statistics(means: np.ndarray, ss: np.ndarray, sizes: np.ndarray, min_df: float):
-    """``(mr, vk, vr, cand_t, cand_f)`` of the approximate test's screening, as
-    ``invariance_tests.approximate_pvalues`` computes them with ``screen=True``."""
+class ScreenedCandidates(NamedTuple):
+    """The statistics the approximate test's screening leaves for an exact tail.
+
+    ``t_*``: Welch tests (set, degrees of freedom, ``-|t|``); ``f_*``: variance-ratio tests
+    (set, the two degrees of freedom, the ratio, and whether the upper tail is the smaller
+    one); ``qmin (B,)``: the smallest p-value of each set's statistics that need no tail.
+    """
+
+    qmin: np.ndarray
+    t_set: np.ndarray
+    t_df: np.ndarray
+    t_arg: np.ndarray
+    f_set: np.ndarray
+    f_d1: np.ndarray
+    f_d2: np.ndarray
+    f_ratio: np.ndarray
+    f_upper: np.ndarray
+
+
+def screen_candidates(means: np.ndarray, ss: np.ndarray, sizes: np.ndarray,
+                      min_df: float) -> ScreenedCandidates:
+    """The approximate test's screening in one compiled pass (the candidates that
+    ``invariance_tests.approximate_pvalues`` with ``screen=True`` evaluates exactly)."""
     B, K = means.shape
-    out = [np.empty((B, K)) for _ in range(3)] + [np.empty((B, K), dtype=bool)
-                                                   for _ in range(2)]
+    parallel = B >= PARALLEL_MIN
+    n_chunks = _n_chunks(B) if parallel else 1
+    qmin = np.empty(B)
+    cand = [np.empty(B * K, dtype=np.int64), np.empty(B * K), np.empty(B * K),
+            np.empty(B * K, dtype=np.int64), np.empty(B * K), np.empty(B * K),
+            np.empty(B * K), np.empty(B * K, dtype=bool)]
+    counts = np.zeros((n_chunks, 2), dtype=np.int64)
     _run("screen", B, (np.ascontiguousarray(means), np.ascontiguousarray(ss),
                        np.ascontiguousarray(sizes, dtype=np.float64), float(min_df)),
-         tuple(out))
-    return tuple(out)
+         (qmin, *cand, counts), n_chunks)
+    # chunk c wrote its candidates from position (c B // n_chunks) K on
+    starts = [c * B // n_chunks * K for c in range(n_chunks)]
+
+    def compact(arrays, col):
+        if n_chunks == 1:
+            return [a[:counts[0, col]] for a in arrays]
+        return [np.concatenate([a[s:s + counts[c, col]] for c, s in enumerate(starts)])
+                for a in arrays]
+
+    return ScreenedCandidates(qmin, *compact(cand[:3], 0), *compact(cand[3:], 1))
+
+
+def combine_candidates(cand: ScreenedCandidates, pt: np.ndarray, pf: np.ndarray,
+                       exact_fit: np.ndarray | None, factor: float) -> np.ndarray:
+    """Each set's ``min(1, factor * 2 min p)`` over its candidates' tail p-values ``pt``,
+    ``pf`` and ``cand.qmin``; 1 where ``exact_fit`` (the approximate test's last step)."""
+    B = len(cand.qmin)
+    exact = (np.zeros(B, dtype=bool) if exact_fit is None
+             else np.ascontiguousarray(exact_fit, dtype=bool))
+    out = np.empty(B)
+    _kernels()["combine"](cand.qmin, cand.t_set, np.ascontiguousarray(pt, dtype=np.float64),
+                          cand.f_set, np.ascontiguousarray(pf, dtype=np.float64), exact,
+                          float(factor), out)
+    return out
+
+
+def max_excluding(idx: np.ndarray, sizes: np.ndarray, pvalues: np.ndarray, p: int
+                  ) -> np.ndarray:
+    """For each of ``p`` columns, the largest p-value of the sets without it (0 if none):
+    ``SetPValues.max_excluding`` over padded sets (set ``b`` is ``idx[b, :sizes[b]]``)."""
+    out = np.empty(p)
+    _kernels()["max_excluding"](np.ascontiguousarray(idx, dtype=np.int64),
+                                np.ascontiguousarray(sizes, dtype=np.int64),
+                                np.ascontiguousarray(pvalues, dtype=np.float64), out)
+    return out

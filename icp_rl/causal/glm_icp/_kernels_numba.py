@@ -4,7 +4,9 @@ caches their machine code on disk.
 
 Each kernel works on a range of sets (``*_range``); a parallel entry point splits a batch
 into chunks over numba's threads and a serial one runs the whole range on the calling
-thread (small batches: waking threads would cost more than the arithmetic).
+thread (small batches: waking threads would cost more than the arithmetic). Divisions
+follow numpy's error model (no zero-division checks: every divisor is a kept pivot or a
+positive count), which spares a branch per division.
 
 Sets are rows of ``idx`` (column indices, increasing), the first ``sizes[b]`` entries of
 row ``b`` used. Consecutive sets in lexicographic order share prefixes; the in-order
@@ -29,7 +31,7 @@ def _common_prefix(idx, b, size, prev, prev_size):
     return r
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _one(G, idx_row, s, start, tol, L, w, bet, ok, pm, fs):
     """Factor rows ``start..s-1`` of the in-order Cholesky of ``G[S, S]`` (R's aliasing
     rule), the forward solve, then the back-substitution of the whole set. Rows below
@@ -80,7 +82,7 @@ def _one(G, idx_row, s, start, tol, L, w, bet, ok, pm, fs):
     return (rss if rss > 0.0 else 0.0), pm[s - 1]
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def _statistics_range(G, Gk, dmean, idx, sizes, tol, lo, hi, beta, kept, rss, min_pivot,
                       means, ss):
     m = idx.shape[1]
@@ -127,7 +129,7 @@ def _statistics_range(G, Gk, dmean, idx, sizes, tol, lo, hi, beta, kept, rss, mi
             ss[b, k] = q if q > 0.0 else 0.0
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, error_model="numpy")
 def statistics(G, Gk, dmean, idx, sizes, tol, n_chunks, beta, kept, rss, min_pivot, means,
                ss):
     B = idx.shape[0]
@@ -136,13 +138,13 @@ def statistics(G, Gk, dmean, idx, sizes, tol, n_chunks, beta, kept, rss, min_piv
                           (c + 1) * B // n_chunks, beta, kept, rss, min_pivot, means, ss)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def statistics_serial(G, Gk, dmean, idx, sizes, tol, beta, kept, rss, min_pivot, means, ss):
     _statistics_range(G, Gk, dmean, idx, sizes, tol, 0, idx.shape[0], beta, kept, rss,
                       min_pivot, means, ss)
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def _inverse_diagonal_range(G, idx, sizes, tol, lo, hi, out):
     m = idx.shape[1]
     L = np.zeros((m, m))
@@ -180,7 +182,7 @@ def _inverse_diagonal_range(G, idx, sizes, tol, lo, hi, out):
             out[b, c] = 0.0
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, error_model="numpy")
 def inverse_diagonal(G, idx, sizes, tol, n_chunks, out):
     B = idx.shape[0]
     for c in nb.prange(n_chunks):
@@ -188,24 +190,64 @@ def inverse_diagonal(G, idx, sizes, tol, n_chunks, out):
                                 (c + 1) * B // n_chunks, out)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def inverse_diagonal_serial(G, idx, sizes, tol, out):
     _inverse_diagonal_range(G, idx, sizes, tol, 0, idx.shape[0], out)
 
 
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _one_statistic(mean_k, ss_k, ssum, grand, total, t2, nk, nr, min_df):
+    """Environment ``k``'s two statistics of one set: the Welch test of its residual mean
+    against the rest's and the F-test of the variances. Returns their normal scores
+    (Wallace, Paulson; inf where the test is always evaluated exactly), the Welch tail's
+    arguments (df, -|t|), the F ratio, and the p-values of the cases without a tail
+    (-1 where the tail is needed): as ``welch_pvalues`` and ``variance_ratio_pvalues``."""
+    ck = mean_k - grand
+    mr_c = (total - ck * nk) / nr
+    between = t2 - nk * ck * ck - nr * mr_c * mr_c
+    ss_rest = ssum - ss_k + (between if between > 0.0 else 0.0)
+    m_r = mr_c + grand
+    v_k = ss_k / (nk - 1.0)
+    v_r = ss_rest / (nr - 1.0)
+    a = v_k / nk
+    bb = v_r / nr
+    se2 = a + bb
+    t = abs(mean_k - m_r) / np.sqrt(se2)
+    df = se2 * se2 / (a * a / (nk - 1.0) + bb * bb / (nr - 1.0))
+    F = v_k / v_r
+    zt = (8 * df + 1) / (8 * df + 3) * np.sqrt(df * np.log1p(t * t / df))
+    d1, d2 = nk - 1.0, nr - 1.0
+    ca, cb = 2.0 / (9.0 * d1), 2.0 / (9.0 * d2)
+    cr = np.cbrt(F)
+    zf = abs(((1 - cb) * cr - (1 - ca)) / np.sqrt(ca + cb * cr * cr))
+    if not (np.isfinite(zt) and df >= min_df):
+        zt = np.inf
+    if not (np.isfinite(zf) and min(nk, nr) - 1.0 >= min_df):
+        zf = np.inf
+    direct_t = -1.0 if se2 > 0 else (1.0 if mean_k == m_r else 0.0)
+    both_zero = v_k == 0.0 and v_r == 0.0
+    ratio = 1.0 if both_zero else F
+    direct_f = 1.0 if both_zero else (-1.0 if np.isfinite(ratio) else 0.0)
+    return (zt, zf, df if np.isfinite(df) else 1.0, -(0.0 if np.isnan(t) else t), direct_t,
+            ratio, direct_f)
+
+
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def _screen_range(means, ss, nk, min_df, lo, hi, mr, vk, vr, cand_t, cand_f):
+def _screen_range(means, ss, nk, min_df, lo, hi, qmin, t_set, t_df, t_arg, f_set, f_d1,
+                  f_d2, f_ratio, f_upper, counts, c):
     """The screening step of ``invariance_tests.approximate_pvalues`` in one pass per set:
-    rest moments, variances, Wallace and Paulson normal approximations, and the masks of
-    the statistics within the margin of the most extreme one (same formulas)."""
+    the statistics within the margin of the most extreme one (on the normal scale) become
+    candidates for an exact tail, written compactly from position ``lo * K`` on (set,
+    degrees of freedom, argument; the F test's tail side), their numbers to
+    ``counts[c]``. Statistics without a tail (zero variances, an infinite F) put their
+    p-value into ``qmin``, the running minimum of each set's p-values, directly."""
     K = means.shape[1]
     n = 0.0
     for k in range(K):
         n += nk[k]
-    zt = np.empty(K)
-    zf = np.empty(K)
-    at = np.empty(K, dtype=np.bool_)
-    af = np.empty(K, dtype=np.bool_)
+    stat = np.empty((K, 7))
+    nt = lo * K
+    nf = lo * K
     for b in range(lo, hi):
         grand = 0.0
         ssum = 0.0
@@ -221,46 +263,90 @@ def _screen_range(means, ss, nk, min_df, lo, hi, mr, vk, vr, cand_t, cand_f):
             t2 += ck * ck * nk[k]
         zmax = -np.inf
         for k in range(K):
-            nr = n - nk[k]
-            ck = means[b, k] - grand
-            mr_c = (total - ck * nk[k]) / nr
-            between = t2 - nk[k] * ck * ck - nr * mr_c * mr_c
-            ss_rest = ssum - ss[b, k] + (between if between > 0.0 else 0.0)
-            m_r = mr_c + grand
-            v_k = ss[b, k] / (nk[k] - 1.0)
-            v_r = ss_rest / (nr - 1.0)
-            mr[b, k], vk[b, k], vr[b, k] = m_r, v_k, v_r
-            a = v_k / nk[k]
-            bb = v_r / nr
-            se2 = a + bb
-            t = abs(means[b, k] - m_r) / np.sqrt(se2)
-            df = se2 * se2 / (a * a / (nk[k] - 1.0) + bb * bb / (nr - 1.0))
-            F = v_k / v_r
-            zt[k] = (8 * df + 1) / (8 * df + 3) * np.sqrt(df * np.log1p(t * t / df))
-            d1, d2 = nk[k] - 1.0, nr - 1.0
-            ca, cb = 2.0 / (9.0 * d1), 2.0 / (9.0 * d2)
-            cr = np.cbrt(F)
-            zf[k] = abs(((1 - cb) * cr - (1 - ca)) / np.sqrt(ca + cb * cr * cr))
-            at[k] = not (np.isfinite(zt[k]) and df >= min_df)
-            af[k] = not (np.isfinite(zf[k]) and min(nk[k], nr) - 1.0 >= min_df)
-            if not at[k] and zt[k] > zmax:
-                zmax = zt[k]
-            if not af[k] and zf[k] > zmax:
-                zmax = zf[k]
+            stat[k] = _one_statistic(means[b, k], ss[b, k], ssum, grand, total, t2, nk[k],
+                                     n - nk[k], min_df)
+            for z in (stat[k, 0], stat[k, 1]):
+                if z < np.inf and z > zmax:
+                    zmax = z
         threshold = zmax - (0.05 * abs(zmax) + 0.25)
+        q = np.inf
         for k in range(K):
-            cand_t[b, k] = at[k] or zt[k] >= threshold
-            cand_f[b, k] = af[k] or zf[k] >= threshold
+            zt, zf, df, x, direct_t, ratio, direct_f = stat[k]
+            if zt >= threshold and direct_t >= 0.0:
+                q = _nan_min(q, direct_t)
+            elif zt >= threshold:
+                t_set[nt], t_df[nt], t_arg[nt] = b, df, x
+                nt += 1
+            if zf >= threshold and direct_f >= 0.0:
+                q = _nan_min(q, direct_f)
+            elif zf >= threshold:
+                f_set[nf], f_d1[nf], f_d2[nf] = b, nk[k] - 1.0, n - nk[k] - 1.0
+                f_ratio[nf], f_upper[nf] = ratio, ratio >= 1.0
+                nf += 1
+        qmin[b] = q
+    counts[c, 0] = nt - lo * K
+    counts[c, 1] = nf - lo * K
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _nan_min(a, b):
+    """``np.minimum`` of two floats (NaN wins)."""
+    if a != a or b != b:
+        return np.nan
+    return a if a <= b else b
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy")
-def screen(means, ss, nk, min_df, n_chunks, mr, vk, vr, cand_t, cand_f):
+def screen(means, ss, nk, min_df, n_chunks, qmin, t_set, t_df, t_arg, f_set, f_d1, f_d2,
+           f_ratio, f_upper, counts):
     B = means.shape[0]
     for c in nb.prange(n_chunks):
         _screen_range(means, ss, nk, min_df, c * B // n_chunks, (c + 1) * B // n_chunks,
-                      mr, vk, vr, cand_t, cand_f)
+                      qmin, t_set, t_df, t_arg, f_set, f_d1, f_d2, f_ratio, f_upper, counts,
+                      c)
 
 
 @nb.njit(cache=True, error_model="numpy")
-def screen_serial(means, ss, nk, min_df, mr, vk, vr, cand_t, cand_f):
-    _screen_range(means, ss, nk, min_df, 0, means.shape[0], mr, vk, vr, cand_t, cand_f)
+def screen_serial(means, ss, nk, min_df, qmin, t_set, t_df, t_arg, f_set, f_d1, f_d2,
+                  f_ratio, f_upper, counts):
+    _screen_range(means, ss, nk, min_df, 0, means.shape[0], qmin, t_set, t_df, t_arg, f_set,
+                  f_d1, f_d2, f_ratio, f_upper, counts, 0)
+
+
+@nb.njit(cache=True)
+def combine(qmin, t_set, pt, f_set, pf, exact, factor, out):
+    """``out[b] = min(1, factor * 2 min(qmin[b], candidates' p-values of set b))``, 1 where
+    ``exact[b]`` (``approximate_pvalues``' last step; NaN propagates as in numpy)."""
+    for j in range(t_set.shape[0]):
+        qmin[t_set[j]] = _nan_min(qmin[t_set[j]], pt[j])
+    for j in range(f_set.shape[0]):
+        qmin[f_set[j]] = _nan_min(qmin[f_set[j]], pf[j])
+    for b in range(qmin.shape[0]):
+        out[b] = 1.0 if exact[b] else _nan_min(1.0, factor * (2.0 * qmin[b]))
+
+
+@nb.njit(cache=True)
+def max_excluding(idx, sizes, pv, out):
+    """``out[j]``: the largest p-value of the sets without column ``j`` (0 if none), as
+    ``SetPValues.max_excluding`` computes it (NaN propagates as in numpy)."""
+    p = out.shape[0]
+    best = np.full(p, -np.inf)
+    member = np.zeros(p, dtype=np.bool_)
+    for b in range(idx.shape[0]):
+        for i in range(sizes[b]):
+            member[idx[b, i]] = True
+        v = pv[b]
+        for j in range(p):
+            if not member[j]:
+                best[j] = _nan_max(best[j], v)
+            member[j] = False
+    for j in range(p):
+        out[j] = _nan_max(best[j], 0.0)
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _nan_max(a, b):
+    """``np.maximum`` of two floats (NaN wins)."""
+    if a != a or b != b:
+        return np.nan
+    return a if a >= b else b

@@ -79,15 +79,20 @@ def variance_ratio_pvalues(v1, n1, v2, n2) -> np.ndarray:
         F = v1 / v2
     both_zero = (v1 == 0) & (v2 == 0)
     F = np.where(both_zero, 1.0, F)
-    tail = np.zeros(shape)
-    lower = F < 1.0
     upper = (F >= 1.0) & np.isfinite(F)
+    tail = _smaller_f_tail(df1, df2, F, F < 1.0, upper)
+    p = 2.0 * np.minimum(tail, 1.0 - tail)
+    return np.where(both_zero, 1.0, np.clip(p, 0.0, 1.0))
+
+
+def _smaller_f_tail(df1, df2, F, lower, upper) -> np.ndarray:
+    """``F(df1, df2)`` lower tail where ``lower``, upper tail where ``upper``, else 0."""
+    tail = np.zeros(np.shape(F))
     if lower.any():
         tail[lower] = special.fdtr(df1[lower], df2[lower], F[lower])
     if upper.any():
         tail[upper] = special.fdtrc(df1[upper], df2[upper], F[upper])
-    p = 2.0 * np.minimum(tail, 1.0 - tail)
-    return np.where(both_zero, 1.0, np.clip(p, 0.0, 1.0))
+    return tail
 
 
 #: Screening applies to statistics whose degrees of freedom are at least this large.
@@ -173,22 +178,19 @@ def approximate_pvalues(means: np.ndarray, ss: np.ndarray, sizes: np.ndarray,
     """
     B, K = means.shape
     nk = sizes.astype(np.float64)
-    n = nk.sum()
-    nr = n - nk
+    if screen and _kernels.active():
+        return _compiled_approximate_pvalues(means, ss, nk, exact_fit)
+    nr = nk.sum() - nk
     shape = (B, K)
     nk_b = np.broadcast_to(nk, shape)
     nr_b = np.broadcast_to(nr, shape)
-    if screen and B >= _kernels.MIN_SETS and _kernels.active():
-        # The same screening in one compiled pass (numba), then the same exact tails.
-        mr, vk, vr, cand_t, cand_f = _kernels.screen_statistics(means, ss, nk, SCREEN_MIN_DF)
+    mr, ss_rest = _rest_moments(means, ss, nk)
+    vk = ss / (nk - 1.0)
+    vr = ss_rest / (nr - 1.0)
+    if screen:
+        cand_t, cand_f = _screen_masks(means, mr, vk, vr, nk_b, nr_b)
     else:
-        mr, ss_rest = _rest_moments(means, ss, nk)
-        vk = ss / (nk - 1.0)
-        vr = ss_rest / (nr - 1.0)
-        if screen:
-            cand_t, cand_f = _screen_masks(means, mr, vk, vr, nk_b, nr_b)
-        else:
-            cand_t = cand_f = np.ones(shape, dtype=bool)
+        cand_t = cand_f = np.ones(shape, dtype=bool)
     pt = np.full(shape, np.inf)
     pf = np.full(shape, np.inf)
     pt[cand_t] = welch_pvalues(means[cand_t], vk[cand_t], nk_b[cand_t], mr[cand_t],
@@ -199,6 +201,17 @@ def approximate_pvalues(means: np.ndarray, ss: np.ndarray, sizes: np.ndarray,
     if exact_fit is not None:
         p = np.where(exact_fit, 1.0, p)
     return p
+
+
+def _compiled_approximate_pvalues(means, ss, nk, exact_fit) -> np.ndarray:
+    """The screened approximate test with the screening and the last step compiled
+    (numba): the same candidates get the same exact tails, with no (B, K) temporaries."""
+    cand = _kernels.screen_candidates(means, ss, nk, SCREEN_MIN_DF)
+    pt = np.minimum(2.0 * special.stdtr(cand.t_df, cand.t_arg), 1.0)
+    ratio, upper = cand.f_ratio, cand.f_upper
+    tail = _smaller_f_tail(cand.f_d1, cand.f_d2, ratio, ~upper, upper)
+    pf = np.clip(2.0 * np.minimum(tail, 1.0 - tail), 0.0, 1.0)
+    return _kernels.combine_candidates(cand, pt, pf, exact_fit, means.shape[1] - 1)
 
 
 def exact_pvalues(rss_all: np.ndarray, rss_rest: np.ndarray, rank_rest: np.ndarray,

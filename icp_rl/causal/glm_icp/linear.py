@@ -15,6 +15,7 @@ import dataclasses
 import functools
 from collections.abc import Callable, Sequence
 from math import comb
+from typing import NamedTuple
 
 import numpy as np
 
@@ -96,7 +97,7 @@ def icp_from_moments(
                   progress)
     store = log.store(p, consume=True)
     result = assemble_result(store, accepted, alpha, gof, describe_test(test_spec), m,
-                             log.complete, feature_names, labels, sizes)
+                             log.complete, feature_names, labels, sizes, log.max_excluding)
     notes = conditioning_notes(engine, feature_names)
     if isinstance(rows, tuple) and test_spec in ("approximate", "exact"):
         best = _best_set(store, c)
@@ -163,18 +164,14 @@ def _search(engine: LinearEngine, accepted: AcceptedSets, alpha: float, test_spe
 
     def test_chunk(idx: np.ndarray) -> np.ndarray:
         full_idx = _with_covariates(idx, p, c)
-        if batched is not None:
-            _, pv, fit, coefficients = batched[idx.shape[1]]
+        if lattice is not None:
+            pv, fit = lattice.pvalues[idx.shape[1]], lattice.fits[idx.shape[1]]
         else:
-            (pv, fit), coefficients = _set_pvalues(engine, full_idx, test_spec, sizes,
-                                                   rows), None
+            pv, fit = _set_pvalues(engine, full_idx, test_spec, sizes, rows)
         keep = pv > alpha
         if keep.any():
-            if coefficients is not None:  # computed with the whole lattice
-                accepted.add(idx[keep], *coefficients)
-            else:
-                coef, se, intercept = engine.coefficients(full_idx[keep], fit.select(keep))
-                accepted.add(idx[keep], coef[:, c:], se[:, c:], intercept)
+            coef, se, intercept = engine.coefficients(full_idx[keep], fit.select(keep))
+            accepted.add(idx[keep], coef[:, c:], se[:, c:], intercept)
         return pv
 
     bar = progress_bar(total, progress, "ICP")
@@ -182,19 +179,34 @@ def _search(engine: LinearEngine, accepted: AcceptedSets, alpha: float, test_spe
     # only adds wake-ups, and halves the speed when another process is busy).
     limits = _single_blas_thread()
     compiled = test_spec == "approximate" and _kernels.load_for(total)
-    batched = (_lattice_pvalues(engine, p, m, c, sizes, alpha)
+    lattice = (_lattice_pvalues(engine, p, m, c, sizes, alpha)
                if compiled and total <= LATTICE_MAX and not stop_if_empty else None)
 
     def chunks(s: int):
-        return ((batched[s][0],) if batched is not None
+        return ((lattice.levels[s],) if lattice is not None
                 else combination_chunks(p, s, _chunk_size(s + c, K, p + c, compiled)))
 
     try:
+        if lattice is not None and lattice.accepted is not None:
+            return _lattice_log(lattice, accepted, alpha, p, bar)
         return walk_subsets(m, chunks, test_chunk, accepted, total, bar,
                             stop_if_empty=stop_if_empty, skip_supersets=stop_if_empty)
     finally:
         bar.close()
         limits.unregister()
+
+
+def _lattice_log(lattice: _LatticePass, accepted: AcceptedSets, alpha: float, p: int,
+                 bar) -> SearchLog:
+    """The search log of a whole-lattice pass without refits: every level's p-values, the
+    accepted sets added at once, and the per-variable p-values from the compiled kernel
+    (``SetPValues.max_excluding`` is the reference)."""
+    accepted.add_padded([lvl[pv > alpha] for lvl, pv in zip(lattice.levels, lattice.pvalues)],
+                        *lattice.accepted)
+    log = SearchLog(list(lattice.levels), list(lattice.pvalues))
+    log.max_excluding = _kernels.max_excluding(*lattice.padded, p)
+    bar.update(sum(len(pv) for pv in lattice.pvalues))
+    return log
 
 
 def _recompute(engine: LinearEngine, levels: list[np.ndarray], p: int, c: int):
@@ -260,34 +272,46 @@ def _lattice_levels(p: int, m: int) -> tuple[np.ndarray, ...]:
     return levels
 
 
+class _LatticePass(NamedTuple):
+    """Every set of up to ``m`` columns tested at once (``_lattice_pvalues``)."""
+
+    levels: tuple[np.ndarray, ...]  # (B_s, s) per size
+    pvalues: list[np.ndarray]  # (B_s,) per size
+    fits: list[PooledFit] | None  # per size, when some fits were refitted from the rows
+    # Without refits: every set padded, (idx (B, m), sizes (B,), p-values (B,)), and the
+    # accepted ones, (idx, sizes, coef, se, intercept), covariates dropped.
+    padded: tuple[np.ndarray, np.ndarray, np.ndarray] | None
+    accepted: tuple[np.ndarray, ...] | None
+
+
 def _lattice_pvalues(engine: LinearEngine, p: int, m: int, c: int, sizes: np.ndarray,
-                     alpha: float):
-    """Approximate-test p-values and fits of every set of up to ``m`` columns at once:
-    ``[(idx, pv, fit, coefficients of the accepted sets or None)]`` by set size."""
+                     alpha: float) -> _LatticePass:
+    """Approximate-test p-values and fits of every set of up to ``m`` columns at once.
+
+    When some Gram fits are refitted from the rows, the per-size fits are returned and the
+    caller adds the accepted sets level by level, as a per-level search does.
+    """
     levels = _lattice_levels(p, m)
     full = [_with_covariates(idx, p, c) for idx in levels]
     st = engine.padded_statistics(full)
-    stats = engine.pooled_statistics_levels(full, st)
     bounds = np.cumsum([0] + [len(idx) for idx in levels])
     if st.bad.any():  # some sets are refitted from the rows: level by level
+        stats = engine.pooled_statistics_levels(full, st)
         exact = np.concatenate([engine.exact_fits(f, fit) for f, (fit, _, _) in
                                 zip(full, stats)])
         pv = approximate_pvalues(np.concatenate([mk for _, mk, _ in stats]),
                                  np.concatenate([q for _, _, q in stats]), sizes, exact)
-        return [(idx, pv[bounds[s]:bounds[s + 1]], stats[s][0], None)
-                for s, idx in enumerate(levels)]
+        return _LatticePass(levels, [pv[bounds[s]:bounds[s + 1]] for s in range(len(levels))],
+                            [fit for fit, _, _ in stats], None, None)
     # No refit: no suspect fit either, so a fit is exact at the rounding level of y.
     exact = st.rss <= engine.rounding_level(len(st.rss))
     pv = approximate_pvalues(st.means, st.ss, sizes, exact)
     keep = pv > alpha
     coef, se, intercept = engine.coefficients(st.idx[keep], st.fit(keep), st.sizes[keep])
-    at = np.concatenate([[0], np.cumsum(keep)])  # position among the accepted sets
-    out = []
-    for s, idx in enumerate(levels):
-        a, b, w = at[bounds[s]], at[bounds[s + 1]], s + c
-        out.append((idx, pv[bounds[s]:bounds[s + 1]], stats[s][0],
-                    (coef[a:b, c:w], se[a:b, c:w], intercept[a:b])))
-    return out
+    idx, set_sizes = st.idx[:, c:], st.sizes - c
+    return _LatticePass(levels, [pv[bounds[s]:bounds[s + 1]] for s in range(len(levels))],
+                        None, (idx, set_sizes, pv),
+                        (idx[keep], set_sizes[keep], coef[:, c:], se[:, c:], intercept))
 
 
 def _set_pvalues(engine: LinearEngine, idx: np.ndarray, test_spec, sizes: np.ndarray,

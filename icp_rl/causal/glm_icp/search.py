@@ -80,29 +80,57 @@ class AcceptedSets:
 
     def add(self, acc: np.ndarray, coef: np.ndarray, se: np.ndarray,
             intercept: np.ndarray) -> None:
+        """Add a chunk of accepted sets of one size: ``acc (B, s)``, their coefficients and
+        standard errors ``(B, s)`` and intercepts ``(B,)``."""
         B = len(acc)
         self.index_chunks.append(acc)
         if self.recompute is None:
             self.estimate.append(np.ascontiguousarray(coef))
             self.std_error.append(np.ascontiguousarray(se))
             self.intercept.append(intercept)
-        self.n += B
-        cols = acc.astype(np.intp).ravel()
-        self.count += np.bincount(cols, minlength=self.p)
-        self.intersection &= self.count == self.n
-        if not acc.shape[1]:
-            self.lower = np.minimum(self.lower, 0.0)
-            self.upper = np.maximum(self.upper, 0.0)
-            return
         with np.errstate(invalid="ignore"):
             lo = (coef - self.z * se).ravel()
             hi = (coef + self.z * se).ravel()
+        self._update(acc.astype(np.intp).ravel(), lo, hi, B)
+
+    def add_padded(self, acc_levels: list[np.ndarray], idx: np.ndarray, sizes: np.ndarray,
+                   coef: np.ndarray, se: np.ndarray, intercept: np.ndarray) -> None:
+        """Add accepted sets of several sizes at once (the same as ``add`` per size).
+
+        ``acc_levels`` holds them by size (one ``(B_s, s)`` array each, in order); ``idx``,
+        ``coef`` and ``se`` are the same sets padded to ``(A, m)`` (set ``b`` is
+        ``idx[b, :sizes[b]]``), ``intercept`` is ``(A,)``.
+        """
+        at = 0
+        for acc in acc_levels:
+            B, width = acc.shape
+            if not B:
+                continue
+            self.index_chunks.append(acc)
+            if self.recompute is None:
+                self.estimate.append(np.ascontiguousarray(coef[at:at + B, :width]))
+                self.std_error.append(np.ascontiguousarray(se[at:at + B, :width]))
+                self.intercept.append(intercept[at:at + B])
+            at += B
+        valid = np.arange(idx.shape[1]) < np.asarray(sizes)[:, None]
+        c, e = coef[valid], se[valid]
+        with np.errstate(invalid="ignore"):
+            lo, hi = c - self.z * e, c + self.z * e
+        self._update(idx[valid].astype(np.intp), lo, hi, len(idx))
+
+    def _update(self, cols: np.ndarray, lo: np.ndarray, hi: np.ndarray, B: int) -> None:
+        """Count, intersection and interval hull after ``B`` more accepted sets whose
+        members are ``cols`` with intervals ``[lo, hi]`` (flat, one entry per member)."""
+        self.n += B
+        held = np.bincount(cols, minlength=self.p)
+        self.count += held
+        self.intersection &= self.count == self.n
         low = np.full(self.p, np.inf)
         high = np.full(self.p, -np.inf)
         np.minimum.at(low, cols, lo)
         np.maximum.at(high, cols, hi)
         # {0} for variables outside a set: the hull then contains 0.
-        outside = np.bincount(cols, minlength=self.p) < B
+        outside = held < B
         low = np.where(outside, np.minimum(low, 0.0), low)
         high = np.where(outside, np.maximum(high, 0.0), high)
         self.lower = np.minimum(self.lower, low)
@@ -150,6 +178,8 @@ class SearchLog:
     pv_levels: list[np.ndarray] = field(default_factory=list)
     complete: bool = True
     skipped: int = 0
+    #: per-variable p-values when the search computed them itself (else from the store)
+    max_excluding: np.ndarray | None = None
 
     def store(self, p: int, consume: bool = False) -> SetPValues:
         """The tested sets' p-values (``consume``: see ``SetPValues``)."""
@@ -193,8 +223,10 @@ def walk_subsets(m: int, chunks: Callable[[int], Iterable[np.ndarray]],
 
 def assemble_result(store: SetPValues, accepted: AcceptedSets, alpha: float, gof: float,
                     test_name: str, m: int, complete: bool, feature_names: Sequence[str],
-                    labels: Sequence, sizes: np.ndarray) -> ICPResult:
-    """The [`ICPResult`][icp_rl.causal.result.ICPResult] of a finished search."""
+                    labels: Sequence, sizes: np.ndarray,
+                    max_excluding: np.ndarray | None = None) -> ICPResult:
+    """The [`ICPResult`][icp_rl.causal.result.ICPResult] of a finished search
+    (``max_excluding``: the per-variable p-values, if the search computed them)."""
     p = len(feature_names)
     best = max((float(pv.max()) for _, pv in store.levels() if len(pv)), default=0.0)
     rejected = best <= gof
@@ -209,7 +241,7 @@ def assemble_result(store: SetPValues, accepted: AcceptedSets, alpha: float, gof
         conf_int = None
         maximin = None
     else:
-        pvalues = store.max_excluding()
+        pvalues = store.max_excluding() if max_excluding is None else max_excluding
         conf_int, maximin = accepted.intervals()
     if not complete:
         notes.append("stop_if_empty: supersets of the running estimate were skipped or the "
