@@ -104,6 +104,21 @@ def best_of(fn, repeats):
     return best, out
 
 
+#: The p = 12 comparison times this many icp_rl calls (milliseconds each) and reports the
+#: best and the median: three calls are at the mercy of one noisy moment on a shared VM.
+COMPARE_CALLS = 25
+
+
+def best_and_median(fn, calls):
+    """(best, median wall seconds, last result) over `calls` calls of fn()."""
+    times, out = [], None
+    for _ in range(max(1, calls)):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return min(times), float(np.median(times)), out
+
+
 def fmt_set(s):
     return "{" + ", ".join(str(j) for j in sorted(s)) + "}"
 
@@ -161,15 +176,16 @@ def bench_compare(args, sizes):
 
         call = lambda: icp(prob.X, prob.y, prob.environments, alpha=args.alpha,  # noqa: E731
                            progress=False)
+        calls = max(args.repeats, COMPARE_CALLS)
         disabled = _kernels._DISABLED
         _kernels._DISABLED = True
-        row["numpy"], icp_res = best_of(call, args.repeats)
+        row["numpy"], row["numpy_median"], icp_res = best_and_median(call, calls)
         _kernels._DISABLED = disabled
         row["icp_rl"] = row["numpy"]
         # a search this small uses the kernels once they are loaded
         if _kernels.load_compiled_kernels():
             call()
-            row["icp_rl"], res2 = best_of(call, args.repeats)
+            row["icp_rl"], row["compiled_median"], res2 = best_and_median(call, calls)
             assert set(res2.accepted_sets) == set(icp_res.accepted_sets)
             row["compiled"] = row["icp_rl"]
     if not args.no_causalicp:
@@ -203,15 +219,23 @@ def bench_compare(args, sizes):
         return (f"{row['causalicp'] / row[key]:.0f}x" if key in row and "causalicp" in row
                 else "-")
 
+    def timing(key):  # best / median
+        return (f"{fmt_s(row.get(key))} / {fmt_s(row.get(key + '_median'))}" if key in row
+                else "-")
+
+    def ratios(key):
+        return f"{ratio(key)} / {ratio(key + '_median')}" if key in row else "-"
+
+    calls = max(args.repeats, COMPARE_CALLS)
     ident = {True: "yes", False: "**NO**"}.get(row.get("identical"), "-")
     md = [f"### icp_rl vs causalicp 0.1.1: p = {p}, {K} environments x {m} rows, "
           f"all {2**p} sets, alpha = {args.alpha}", "",
-          table([f"icp_rl numpy engine (best of {args.repeats})", "speed-up",
-                 f"icp_rl compiled, kernels loaded (best of {args.repeats})", "speed-up",
+          table([f"icp_rl numpy engine (best / median of {calls} calls)", "speed-up",
+                 f"icp_rl compiled, kernels loaded (best / median of {calls})", "speed-up",
                  "causalicp (once)", "accepted sets", "identical sets + estimate",
                  "estimate", "true parents"],
-                [[fmt_s(row.get("numpy")), ratio("numpy"), fmt_s(row.get("compiled")),
-                  ratio("compiled"), fmt_s(row.get("causalicp")), n_acc, ident,
+                [[timing("numpy"), ratios("numpy"), timing("compiled"), ratios("compiled"),
+                  fmt_s(row.get("causalicp")), n_acc, ident,
                   "-" if est is None else fmt_set(est), row["parents"]]]),
           "", "A search this small loads numba's kernels only if they are loaded already "
           "(importing them costs about a second, once per process; "

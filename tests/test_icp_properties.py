@@ -102,7 +102,20 @@ def test_raising_alpha_never_adds_accepted_sets(data, a1, a2):
 @PROPERTY_SETTINGS
 @given(multi_environment_data(max_variables=6, min_rows=60))
 def test_screening_never_changes_pvalues(data):
-    """The fast path (screened tails) equals the exhaustive evaluation of all 2K tails."""
+    """The fast path (screened tails) equals the exhaustive evaluation of all 2K tails, on
+    the numpy engine (bitwise; the compiled screening sums the rest moments in another
+    order: tests/test_kernels.py compares it at 1e-9)."""
+    from icp_rl.causal.glm_icp import _kernels
+
+    disabled = _kernels._DISABLED
+    _kernels._DISABLED = True  # a function-scoped monkeypatch does not suit @given
+    try:
+        _screened_equals_exhaustive(data)
+    finally:
+        _kernels._DISABLED = disabled
+
+
+def _screened_equals_exhaustive(data):
     from icp_rl.causal._subsets import combination_chunks
     from icp_rl.causal.glm_icp._engine import LinearEngine
     from icp_rl.causal.glm_icp.invariance_tests import approximate_pvalues
@@ -130,6 +143,9 @@ def test_screening_on_large_environments(monkeypatch):
     from icp_rl.causal.glm_icp.invariance_tests import approximate_pvalues
     from icp_rl.causal.scm import random_environments, random_scm
 
+    from icp_rl.causal.glm_icp import _kernels
+
+    monkeypatch.setattr(_kernels, "_DISABLED", True)  # bitwise: the numpy engine (see above)
     for seed in range(5):
         scm = random_scm(8, 2.0, rng=seed)
         envs = random_environments(scm, 4, rng=seed)

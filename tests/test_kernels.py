@@ -193,8 +193,10 @@ def test_compiled_max_excluding_gives_the_store_s():
     rng = np.random.default_rng(3)
     p = 9
     levels = [next(combination_chunks(p, s, 1 << 12)) for s in range(p + 1)]
-    for trial in range(3):
+    for trial in range(4):
         pvs = [np.round(rng.uniform(size=len(idx)), 2) for idx in levels]  # ties
+        if trial == 3:
+            pvs[4][7] = np.nan  # propagates to the variables outside that set, as in numpy
         use = levels if trial < 2 else [idx[(idx == 0).any(axis=1)] for idx in levels[1:]]
         pvs = pvs if trial < 2 else [pv[(idx == 0).any(axis=1)] for idx, pv in
                                      zip(levels[1:], pvs[1:])]
@@ -207,6 +209,7 @@ def test_compiled_max_excluding_gives_the_store_s():
         ref = SetPValues(p, list(use), list(pvs)).max_excluding()
         got = _kernels.max_excluding(padded, sizes, np.concatenate(pvs), p)
         np.testing.assert_array_equal(got, ref)
+        assert np.isnan(got).sum() == (p - 4 if trial == 3 else 0)
         if trial == 2:
             assert got[0] == 0.0  # every set holds column 0
 

@@ -39,7 +39,9 @@ def _unscaled_block(S: np.ndarray, ys: np.ndarray, m: int, p: int):
     G[:p, p] = G[p, :p] = ys @ S
     G[p, p] = ys @ ys
     d = np.diag(G)
-    if not (np.isfinite(G).all() and np.all((d == 0) | ((d > _SAFE_SS[0]) & (d < _SAFE_SS[1])))):
+    # Diagonal entries in range bound every other entry (|G_ij| <= sqrt(G_ii G_jj), so it
+    # is finite); a non-finite input makes its diagonal entry NaN or inf, out of range.
+    if not np.all((d == 0) | ((d > _SAFE_SS[0]) & (d < _SAFE_SS[1]))):
         return None
     u = np.append(np.ones(m) @ S, ys.sum())
     comoment = G - np.outer(u, u) / m

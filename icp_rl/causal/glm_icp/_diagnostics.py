@@ -68,8 +68,9 @@ def heavy_tail_note(engine: LinearEngine, rows, best: np.ndarray) -> tuple[str, 
     if n < 20 or not sd > 0:
         return ()
     z = r / sd
-    skew = float(np.mean(z ** 3))
-    kurt = float(np.mean(z ** 4) - 3.0)
+    z2 = z * z
+    skew = float(np.mean(z2 * z))
+    kurt = float(np.mean(z2 * z2) - 3.0)
     if abs(skew) > max(0.5, 4 * np.sqrt(6 / n)) or kurt > max(1.0, 4 * np.sqrt(24 / n)):
         return (f"the best set's residuals are far from normal (skewness {skew:.2g}, excess "
                 f"kurtosis {kurt:.2g}); the F-test of variances then rejects invariant sets "

@@ -31,7 +31,7 @@ from ..moments import EnvironmentMoments
 from . import _kernels
 from ._row_factors import RowFactors, factor_fit
 
-__all__ = ["LinearEngine", "PooledFit", "PaddedStatistics", "REFIT_TOLERANCE", "EXACT_FIT_ROUNDING"]
+__all__ = ["LinearEngine", "PooledFit", "PaddedStatistics", "pad_sets", "REFIT_TOLERANCE", "EXACT_FIT_ROUNDING"]
 
 _EPS = np.finfo(np.float64).eps
 #: A Gram-matrix fit whose estimated relative error exceeds this is refitted from the rows.
@@ -78,6 +78,21 @@ class PaddedStatistics(NamedTuple):
         none = np.zeros(len(kept), dtype=bool)
         return PooledFit(self.beta[rows], kept, self.rss[rows], kept.sum(axis=1), None, none,
                          none)
+
+
+def pad_sets(levels: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Batches of sets (each ``(B_i, s_i)``) as one ``(B, max s_i)`` int64 array, 0 beyond a
+    set's size, and the sizes ``(B,)``."""
+    width = max(idx.shape[1] for idx in levels)
+    total = sum(len(idx) for idx in levels)
+    padded = np.zeros((total, width), dtype=np.int64)
+    sizes = np.empty(total, dtype=np.int64)
+    at = 0
+    for idx in levels:
+        padded[at:at + len(idx), :idx.shape[1]] = idx
+        sizes[at:at + len(idx)] = idx.shape[1]
+        at += len(idx)
+    return padded, sizes
 
 
 class LinearEngine:
@@ -240,18 +255,13 @@ class LinearEngine:
             means[fit.refit], ss[fit.refit] = m2, s2
         return fit, means, ss
 
-    def padded_statistics(self, levels: list[np.ndarray]) -> PaddedStatistics:
+    def padded_statistics(self, levels: list[np.ndarray],
+                          padded: tuple[np.ndarray, np.ndarray] | None = None
+                          ) -> PaddedStatistics:
         """The compiled fits of several batches (each ``(B_i, s_i)``) in one pass, the sets
-        padded to the largest size (needs the compiled kernels)."""
-        width = max(idx.shape[1] for idx in levels)
-        total = sum(len(idx) for idx in levels)
-        padded = np.zeros((total, width), dtype=np.int64)
-        sizes = np.empty(total, dtype=np.int64)
-        at = 0
-        for idx in levels:
-            padded[at:at + len(idx), :idx.shape[1]] = idx
-            sizes[at:at + len(idx)] = idx.shape[1]
-            at += len(idx)
+        padded to the largest size (needs the compiled kernels); ``padded``: their
+        ``pad_sets(levels)``, when the caller has it already."""
+        padded, sizes = pad_sets(levels) if padded is None else padded
         beta, kept, rss, min_pivot, means, ss = _kernels.gram_statistics(
             self.G, self.Gk, self.dmean, padded, ALIAS_TOLERANCE, sizes)
         bad = self._unreliable(beta, rss, min_pivot, self.G[-1, -1])

@@ -328,20 +328,27 @@ def combine(qmin, t_set, pt, f_set, pf, exact, factor, out):
 @nb.njit(cache=True)
 def max_excluding(idx, sizes, pv, out):
     """``out[j]``: the largest p-value of the sets without column ``j`` (0 if none), as
-    ``SetPValues.max_excluding`` computes it (NaN propagates as in numpy)."""
+    ``SetPValues.max_excluding`` computes it (NaN propagates as in numpy). The inner loop
+    over the columns is branch-free (it vectorises)."""
     p = out.shape[0]
     best = np.full(p, -np.inf)
+    nan = np.zeros(p, dtype=np.bool_)
     member = np.zeros(p, dtype=np.bool_)
     for b in range(idx.shape[0]):
         for i in range(sizes[b]):
             member[idx[b, i]] = True
         v = pv[b]
-        for j in range(p):
-            if not member[j]:
-                best[j] = _nan_max(best[j], v)
-            member[j] = False
+        if v != v:
+            for j in range(p):
+                nan[j] |= not member[j]
+        else:
+            for j in range(p):
+                c = -np.inf if member[j] else v
+                best[j] = c if c > best[j] else best[j]
+        for i in range(sizes[b]):
+            member[idx[b, i]] = False
     for j in range(p):
-        out[j] = _nan_max(best[j], 0.0)
+        out[j] = np.nan if nan[j] else _nan_max(best[j], 0.0)
 
 
 @nb.njit(cache=True, nogil=True, inline="always")

@@ -25,7 +25,7 @@ from ..moments import EnvironmentMoments
 from ..result import ICPResult
 from . import _kernels
 from ._diagnostics import conditioning_notes, heavy_tail_note, row_residuals
-from ._engine import LinearEngine, PooledFit
+from ._engine import LinearEngine, PooledFit, pad_sets
 from .invariance_tests import (
     approximate_pvalues,
     callable_pvalues,
@@ -272,6 +272,15 @@ def _lattice_levels(p: int, m: int) -> tuple[np.ndarray, ...]:
     return levels
 
 
+@functools.lru_cache(maxsize=16)
+def _lattice_padded(p: int, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """``pad_sets`` of ``_lattice_levels(p, m)``, read-only (cached likewise)."""
+    padded = pad_sets(list(_lattice_levels(p, m)))
+    for a in padded:
+        a.setflags(write=False)
+    return padded
+
+
 class _LatticePass(NamedTuple):
     """Every set of up to ``m`` columns tested at once (``_lattice_pvalues``)."""
 
@@ -293,7 +302,7 @@ def _lattice_pvalues(engine: LinearEngine, p: int, m: int, c: int, sizes: np.nda
     """
     levels = _lattice_levels(p, m)
     full = [_with_covariates(idx, p, c) for idx in levels]
-    st = engine.padded_statistics(full)
+    st = engine.padded_statistics(full, None if c else _lattice_padded(p, m))
     bounds = np.cumsum([0] + [len(idx) for idx in levels])
     if st.bad.any():  # some sets are refitted from the rows: level by level
         stats = engine.pooled_statistics_levels(full, st)
