@@ -140,10 +140,9 @@ def test_screening_on_large_environments(monkeypatch):
     import functools
 
     import icp_rl.causal.glm_icp.linear as icp_module
+    from icp_rl.causal.glm_icp import _kernels
     from icp_rl.causal.glm_icp.invariance_tests import approximate_pvalues
     from icp_rl.causal.scm import random_environments, random_scm
-
-    from icp_rl.causal.glm_icp import _kernels
 
     monkeypatch.setattr(_kernels, "_DISABLED", True)  # bitwise: the numpy engine (see above)
     for seed in range(5):

@@ -31,7 +31,8 @@ from ..moments import EnvironmentMoments
 from . import _kernels
 from ._row_factors import RowFactors, factor_fit
 
-__all__ = ["LinearEngine", "PooledFit", "PaddedStatistics", "pad_sets", "REFIT_TOLERANCE", "EXACT_FIT_ROUNDING"]
+__all__ = ["LinearEngine", "PooledFit", "PaddedStatistics", "pad_sets", "REFIT_TOLERANCE",
+           "EXACT_FIT_ROUNDING"]
 
 _EPS = np.finfo(np.float64).eps
 #: A Gram-matrix fit whose estimated relative error exceeds this is refitted from the rows.
