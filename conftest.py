@@ -1,8 +1,12 @@
-"""Skip doctest collection of optional submodules whose extra is not installed."""
+"""Skip doctest collection of optional submodules whose extra is not installed; keep
+stable-baselines3's log folders out of the system's temporary directory."""
 
 from __future__ import annotations
 
 import importlib.util
+import os
+
+import pytest
 
 collect_ignore: list[str] = []
 if importlib.util.find_spec("gymnasium") is None:
@@ -21,3 +25,16 @@ if importlib.util.find_spec("dask") is None or importlib.util.find_spec("distrib
     collect_ignore.append("icp_rl/io/dask_moments.py")
 if importlib.util.find_spec("pyarrow") is None:
     collect_ignore += ["icp_rl/io/parquet.py"]
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _sb3_logs_in_pytest_tmp(tmp_path_factory):
+    """stable-baselines3 makes a log folder for every ``learn()`` call, in ``$TMPDIR``
+    unless ``SB3_LOGDIR`` names one: the suite's go to one folder of pytest's own
+    temporary directory (pytest keeps the last three runs' and removes older ones)."""
+    ours = "SB3_LOGDIR" not in os.environ
+    if ours:
+        os.environ["SB3_LOGDIR"] = str(tmp_path_factory.mktemp("sb3-logs"))
+    yield
+    if ours:
+        os.environ.pop("SB3_LOGDIR", None)

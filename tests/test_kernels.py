@@ -185,6 +185,27 @@ def test_whole_lattice_pass_gives_the_per_level_search(monkeypatch, ill_conditio
     assert len(one_pass) == (0 if ill_conditioned else 4)  # refits: level by level
 
 
+@pytest.mark.parametrize("seed, best_accepted", [(1, True), (10, False)])
+def test_whole_lattice_pass_gives_the_heavy_tail_note(monkeypatch, seed, best_accepted):
+    """The whole-lattice pass hands its best set (and its coefficients, when accepted) to
+    the heavy-tail note: the note is the per-level search's, covariates included."""
+    from icp_rl.causal.glm_icp import linear as linear_icp
+
+    rng = np.random.default_rng(seed)
+    env = np.repeat([0, 1, 2], 400)
+    X = rng.normal(size=(1200, 5)) + (env[:, None] == 1)
+    Z = rng.normal(size=(1200, 1))
+    y = X[:, 0] + 0.5 * Z[:, 0] + rng.exponential(size=1200)  # skewed noise
+    for kwargs in ({}, {"covariates": Z}):
+        batched = icp_rl.icp(X, y, env, **kwargs)
+        monkeypatch.setattr(linear_icp, "LATTICE_MAX", 0)
+        levels = icp_rl.icp(X, y, env, **kwargs)
+        monkeypatch.undo()
+        assert (batched.best_pvalue > 0.05) == best_accepted
+        assert any("far from normal" in note for note in batched.notes)
+        assert batched.notes == levels.notes
+
+
 def test_compiled_max_excluding_gives_the_store_s():
     """Per-variable p-values of padded sets (compiled) equal ``SetPValues.max_excluding``,
     ties, the empty set and a variable in every set included."""

@@ -46,8 +46,10 @@ def conditioning_notes(engine: LinearEngine, names: tuple[str, ...] = ()) -> tup
     return tuple(out)
 
 
-def heavy_tail_note(engine: LinearEngine, rows, best: np.ndarray) -> tuple[str, ...]:
-    """Suggest the robust test when the best set's residuals are clearly non-normal.
+def heavy_tail_note(engine: LinearEngine, rows, best: np.ndarray,
+                    coef: np.ndarray | None = None) -> tuple[str, ...]:
+    """Suggest the robust test when the best set's residuals are clearly non-normal
+    (``best``: its columns; ``coef``: its ``(1, s)`` coefficients, fitted here if None).
 
     The F-test of variances holds its level only for normal residuals; a skewness or
     excess kurtosis beyond both a practical size (0.5, 1) and four standard errors
@@ -61,7 +63,8 @@ def heavy_tail_note(engine: LinearEngine, rows, best: np.ndarray) -> tuple[str, 
         step = -(-len(y) // NOTE_ROWS)
         X, y = X[::step], y[::step]
     full = best[None, :]
-    coef, _, _ = engine.coefficients(full, engine.pooled_fit(full))
+    if coef is None:
+        coef, _, _ = engine.coefficients(full, engine.pooled_fit(full))
     r = row_residuals(X, y, full[0], coef[0])
     n = len(r)
     sd = r.std()

@@ -189,7 +189,7 @@ class LinearEngine:
     @staticmethod
     def _unreliable(beta, rss, min_pivot, total) -> np.ndarray:
         """Gram fits whose estimated relative error exceeds ``REFIT_TOLERANCE``."""
-        size = 1.0 + np.abs(beta).sum(axis=1)
+        size = 1.0 + np.abs(beta) @ np.ones(beta.shape[1])  # a row sum, 4x faster
         with np.errstate(divide="ignore"):
             error = 32.0 * _EPS * (1.0 / np.maximum(min_pivot, 0.0)
                                    + size * size * total / np.maximum(rss, 1e-300))
@@ -327,7 +327,7 @@ class LinearEngine:
         """
         tol = self.rounding_level(len(idx))
         # A suspect (unrefitted) Gram fit cannot tell an exact fit from its own rounding.
-        size = 1.0 + np.abs(fit.beta).sum(axis=1)
+        size = 1.0 + np.abs(fit.beta) @ np.ones(fit.beta.shape[1])
         gram_noise = np.where(fit.suspect, 32.0 * _EPS * size * size, 0.0)
         return fit.rss <= np.maximum(tol, gram_noise)
 

@@ -100,8 +100,8 @@ def icp_from_moments(
                              log.complete, feature_names, labels, sizes, log.max_excluding)
     notes = conditioning_notes(engine, feature_names)
     if isinstance(rows, tuple) and test_spec in ("approximate", "exact"):
-        best = _best_set(store, c)
-        notes += heavy_tail_note(engine, rows, best) if best is not None else ()
+        best, coef = log.best if log.best is not None else (_best_set(store, c), None)
+        notes += heavy_tail_note(engine, rows, best, coef) if best is not None else ()
     return dataclasses.replace(result, notes=result.notes + notes) if notes else result
 
 
@@ -205,6 +205,7 @@ def _lattice_log(lattice: _LatticePass, accepted: AcceptedSets, alpha: float, p:
                         *lattice.accepted)
     log = SearchLog(list(lattice.levels), list(lattice.pvalues))
     log.max_excluding = _kernels.max_excluding(*lattice.padded, p)
+    log.best = lattice.best
     bar.update(sum(len(pv) for pv in lattice.pvalues))
     return log
 
@@ -291,6 +292,9 @@ class _LatticePass(NamedTuple):
     # accepted ones, (idx, sizes, coef, se, intercept), covariates dropped.
     padded: tuple[np.ndarray, np.ndarray, np.ndarray] | None
     accepted: tuple[np.ndarray, ...] | None
+    # and the set with the largest p-value (covariates first), with its coefficients when
+    # it was accepted (else None)
+    best: tuple[np.ndarray, np.ndarray | None] | None = None
 
 
 def _lattice_pvalues(engine: LinearEngine, p: int, m: int, c: int, sizes: np.ndarray,
@@ -318,9 +322,12 @@ def _lattice_pvalues(engine: LinearEngine, p: int, m: int, c: int, sizes: np.nda
     keep = pv > alpha
     coef, se, intercept = engine.coefficients(st.idx[keep], st.fit(keep), st.sizes[keep])
     idx, set_sizes = st.idx[:, c:], st.sizes - c
+    b = int(np.argmax(pv))  # the first of the largest, as _best_set picks it
+    best = (st.idx[b, :st.sizes[b]],
+            coef[int(keep[:b].sum()), :st.sizes[b]][None, :] if keep[b] else None)
     return _LatticePass(levels, [pv[bounds[s]:bounds[s + 1]] for s in range(len(levels))],
                         None, (idx, set_sizes, pv),
-                        (idx[keep], set_sizes[keep], coef[:, c:], se[:, c:], intercept))
+                        (idx[keep], set_sizes[keep], coef[:, c:], se[:, c:], intercept), best)
 
 
 def _set_pvalues(engine: LinearEngine, idx: np.ndarray, test_spec, sizes: np.ndarray,

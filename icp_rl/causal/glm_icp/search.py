@@ -180,6 +180,9 @@ class SearchLog:
     skipped: int = 0
     #: per-variable p-values when the search computed them itself (else from the store)
     max_excluding: np.ndarray | None = None
+    #: the set with the largest p-value and its coefficients ``(1, s)`` or None, when the
+    #: search knows them (else found in the store)
+    best: tuple[np.ndarray, np.ndarray | None] | None = None
 
     def store(self, p: int, consume: bool = False) -> SetPValues:
         """The tested sets' p-values (``consume``: see ``SetPValues``)."""
