@@ -5,9 +5,11 @@ over stacks of small matrices; most of its time goes to temporaries, gathers and
 not arithmetic. These kernels do the same arithmetic set by set in compiled loops: the
 in-order Cholesky of the scaled Gram block with R's aliasing rule, the forward and
 backward solves, and each environment's residual mean and sum of squares from the
-per-environment moments, with no temporaries. The numpy engine stays the reference; the
-tests check that both give the same statistics. Without numba (``pip install numba``,
-the ``fast`` extra) the numpy path is used.
+per-environment moments, with no temporaries; the approximate test's screening (which of
+the 2K statistics of a set need an exact tail, listed compactly) and its last step; the
+per-variable p-values of a whole-lattice search. The numpy engine stays the reference;
+the tests check that both give the same statistics and p-values. Without numba (``pip
+install numba``, the ``fast`` extra) the numpy path is used.
 """
 
 from __future__ import annotations
