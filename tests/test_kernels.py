@@ -9,7 +9,7 @@ import icp_rl
 from icp_rl.causal._linalg import ALIAS_TOLERANCE, inverse_diagonal
 from icp_rl.causal._subsets import combination_chunks
 from icp_rl.causal.glm_icp import _kernels
-from icp_rl.causal.glm_icp._engine import LinearEngine
+from icp_rl.causal.glm_icp._engine import LinearEngine, pad_sets
 from icp_rl.causal.moments import EnvironmentMoments
 
 pytestmark = pytest.mark.skipif(not _kernels.available(), reason="numba not installed")
@@ -98,13 +98,7 @@ def test_padded_batches_and_thread_split_match_per_size(monkeypatch):
     on one thread or split over numba's threads, give the per-size statistics."""
     engine = engine_for(7, p=8, K=3)
     levels = [next(combination_chunks(engine.p, s, 1 << 10)) for s in range(engine.p + 1)]
-    width = engine.p
-    padded = np.zeros((sum(map(len, levels)), width), dtype=np.int64)
-    sizes = np.concatenate([np.full(len(idx), idx.shape[1]) for idx in levels])
-    at = 0
-    for idx in levels:
-        padded[at:at + len(idx), :idx.shape[1]] = idx
-        at += len(idx)
+    padded, sizes = pad_sets(levels)
     outputs = []
     for parallel_min in (1 << 30, 1):  # serial, then split over threads
         monkeypatch.setattr(_kernels, "PARALLEL_MIN", parallel_min)
@@ -221,12 +215,7 @@ def test_compiled_max_excluding_gives_the_store_s():
         use = levels if trial < 2 else [idx[(idx == 0).any(axis=1)] for idx in levels[1:]]
         pvs = pvs if trial < 2 else [pv[(idx == 0).any(axis=1)] for idx, pv in
                                      zip(levels[1:], pvs[1:])]
-        padded = np.zeros((sum(map(len, use)), p), dtype=np.int64)
-        sizes = np.concatenate([np.full(len(idx), idx.shape[1]) for idx in use])
-        at = 0
-        for idx in use:
-            padded[at:at + len(idx), :idx.shape[1]] = idx
-            at += len(idx)
+        padded, sizes = pad_sets(use)
         ref = SetPValues(p, list(use), list(pvs)).max_excluding()
         got = _kernels.max_excluding(padded, sizes, np.concatenate(pvs), p)
         np.testing.assert_array_equal(got, ref)
