@@ -379,7 +379,7 @@ def bench_engine(args, sizes):
         t_np, res = best_of(call, args.repeats)
         _kernels._DISABLED = False
         t_kern = None
-        if _kernels.available():
+        if _kernels.load_compiled_kernels():  # p = 16 alone would not load them
             call()  # compile (cached on disk) outside the timing
             t_kern, res2 = best_of(call, args.repeats)
             assert set(res2.accepted_sets) == set(res.accepted_sets)
