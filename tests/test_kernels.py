@@ -49,21 +49,31 @@ def test_kernel_statistics_match_numpy(seed):
             np.testing.assert_allclose(inv, inverse_diagonal(L, ref_kept), rtol=1e-9)
 
 
-def test_icp_results_do_not_depend_on_the_path(monkeypatch):
+@pytest.mark.parametrize("near_collinear", [False, True])
+def test_icp_results_do_not_depend_on_the_path(monkeypatch, near_collinear):
+    """Compiled (whole lattice, and level by level as searches over 2^16 sets run) and
+    numpy engines give the same result: sets, set and per-variable p-values, intervals."""
+    from icp_rl.causal.glm_icp import linear as linear_icp
+
     rng = np.random.default_rng(4)
     env = np.repeat([0, 1, 2], 400)
     X = rng.normal(size=(1200, 10)) + (env[:, None] == 1)
     y = X[:, 0] + 0.5 * X[:, 1] + rng.normal(size=1200)
     X[:, 9] = y + rng.normal(size=1200) + (env == 2)
-    X[:, 8] = X[:, 0] + 1e-7 * rng.normal(size=1200)  # near-collinear: refitted by QR
-    fast = icp_rl.icp(X, y, env, alpha=0.01)
+    if near_collinear:
+        X[:, 8] = X[:, 0] + 1e-7 * rng.normal(size=1200)  # refitted by QR
+    lattice = icp_rl.icp(X, y, env, alpha=0.01)
+    monkeypatch.setattr(linear_icp, "LATTICE_MAX", 0)
+    per_level = icp_rl.icp(X, y, env, alpha=0.01)
     monkeypatch.setattr(_kernels, "_DISABLED", True)
     slow = icp_rl.icp(X, y, env, alpha=0.01)
-    assert set(fast.accepted_sets) == set(slow.accepted_sets)
-    for S, p in slow.set_pvalues.items():
-        assert fast.set_pvalues[S] == pytest.approx(p, rel=1e-8, abs=1e-300)
-    np.testing.assert_allclose(fast.conf_int, slow.conf_int, rtol=1e-8, atol=1e-12)
-    assert fast.notes == slow.notes
+    for fast in (lattice, per_level):
+        assert set(fast.accepted_sets) == set(slow.accepted_sets)
+        for S, p in slow.set_pvalues.items():
+            assert fast.set_pvalues[S] == pytest.approx(p, rel=1e-8, abs=1e-300)
+        np.testing.assert_allclose(fast.pvalues, slow.pvalues, rtol=1e-8, atol=1e-300)
+        np.testing.assert_allclose(fast.conf_int, slow.conf_int, rtol=1e-8, atol=1e-12)
+        assert fast.notes == slow.notes
 
 
 def test_compiled_screening_gives_the_exhaustive_pvalues(monkeypatch):
@@ -216,9 +226,12 @@ def test_compiled_max_excluding_gives_the_store_s():
         pvs = pvs if trial < 2 else [pv[(idx == 0).any(axis=1)] for idx, pv in
                                      zip(levels[1:], pvs[1:])]
         padded, sizes = pad_sets(use)
-        ref = SetPValues(p, list(use), list(pvs)).max_excluding()
+        store = SetPValues(p, list(use), list(pvs))
+        ref = store.max_excluding()
         got = _kernels.max_excluding(padded, sizes, np.concatenate(pvs), p)
         np.testing.assert_array_equal(got, ref)
+        # level by level, on the store's own int8 index arrays (per-level searches)
+        np.testing.assert_array_equal(_kernels.max_excluding_levels(store.levels(), p), ref)
         assert np.isnan(got).sum() == (p - 4 if trial == 3 else 0)
         if trial == 2:
             assert got[0] == 0.0  # every set holds column 0

@@ -23,6 +23,7 @@ import numpy as np
 __all__ = ["available", "active", "load_compiled_kernels", "load_for",
            "LOAD_MIN_SETS", "gram_statistics", "gram_inverse_diagonal", "screen_candidates",
            "combine_candidates", "ScreenedCandidates", "max_excluding",
+           "max_excluding_levels",
            "PARALLEL_MIN"]
 
 _DISABLED = os.environ.get("ICP_RL_NO_NUMBA", "") not in ("", "0")
@@ -217,9 +218,19 @@ def combine_candidates(cand: ScreenedCandidates, pt: np.ndarray, pf: np.ndarray,
 def max_excluding(idx: np.ndarray, sizes: np.ndarray, pvalues: np.ndarray, p: int
                   ) -> np.ndarray:
     """For each of ``p`` columns, the largest p-value of the sets without it (0 if none):
-    ``SetPValues.max_excluding`` over padded sets (set ``b`` is ``idx[b, :sizes[b]]``)."""
+    ``SetPValues.max_excluding`` over padded sets (set ``b`` is ``idx[b, :sizes[b]]``;
+    ``idx`` of any integer type, so the store's bytes need no widening)."""
     out = np.empty(p)
-    _kernels()["max_excluding"](np.ascontiguousarray(idx, dtype=np.int64),
+    _kernels()["max_excluding"](np.ascontiguousarray(idx),
                                 np.ascontiguousarray(sizes, dtype=np.int64),
                                 np.ascontiguousarray(pvalues, dtype=np.float64), out)
+    return out
+
+
+def max_excluding_levels(levels, p: int) -> np.ndarray:
+    """``max_excluding`` over ``(idx (B, s), pvalues (B,))`` pairs, one per set size (the
+    levels of a ``SetPValues`` store), as ``SetPValues.max_excluding`` computes it."""
+    out = np.zeros(p)
+    for idx, pv in levels:
+        out = np.maximum(out, max_excluding(idx, np.full(len(idx), idx.shape[1]), pv, p))
     return out
