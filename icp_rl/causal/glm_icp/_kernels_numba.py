@@ -196,28 +196,29 @@ def inverse_diagonal_serial(G, idx, sizes, tol, out):
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _one_statistic(mean_k, ss_k, ssum, grand, total, t2, nk, nr, min_df):
+def _one_statistic(mean_k, ss_k, ssum, grand, total, t2, nk, nr, min_df, inv):
     """Environment ``k``'s two statistics of one set: the Welch test of its residual mean
     against the rest's and the F-test of the variances. Returns their normal scores
     (Wallace, Paulson; inf where the test is always evaluated exactly), the Welch tail's
     arguments (df, -|t|), the F ratio, and the p-values of the cases without a tail
-    (-1 where the tail is needed): as ``welch_pvalues`` and ``variance_ratio_pvalues``."""
+    (-1 where the tail is needed): as ``welch_pvalues`` and ``variance_ratio_pvalues``.
+    ``inv`` holds the environment's constants (``_constants``): divisions by the counts
+    become products (the same values to an ulp; a division costs several products)."""
     ck = mean_k - grand
-    mr_c = (total - ck * nk) / nr
+    mr_c = (total - ck * nk) * inv[1]
     between = t2 - nk * ck * ck - nr * mr_c * mr_c
     ss_rest = ssum - ss_k + (between if between > 0.0 else 0.0)
     m_r = mr_c + grand
-    v_k = ss_k / (nk - 1.0)
-    v_r = ss_rest / (nr - 1.0)
-    a = v_k / nk
-    bb = v_r / nr
+    v_k = ss_k * inv[2]
+    v_r = ss_rest * inv[3]
+    a = v_k * inv[0]
+    bb = v_r * inv[1]
     se2 = a + bb
     t = abs(mean_k - m_r) / np.sqrt(se2)
-    df = se2 * se2 / (a * a / (nk - 1.0) + bb * bb / (nr - 1.0))
+    df = se2 * se2 / (a * a * inv[2] + bb * bb * inv[3])
     F = v_k / v_r
     zt = (8 * df + 1) / (8 * df + 3) * np.sqrt(df * np.log1p(t * t / df))
-    d1, d2 = nk - 1.0, nr - 1.0
-    ca, cb = 2.0 / (9.0 * d1), 2.0 / (9.0 * d2)
+    ca, cb = inv[4], inv[5]
     cr = np.cbrt(F)
     zf = abs(((1 - cb) * cr - (1 - ca)) / np.sqrt(ca + cb * cr * cr))
     if not (np.isfinite(zt) and df >= min_df):
@@ -230,6 +231,20 @@ def _one_statistic(mean_k, ss_k, ssum, grand, total, t2, nk, nr, min_df):
     direct_f = 1.0 if both_zero else (-1.0 if np.isfinite(ratio) else 0.0)
     return (zt, zf, df if np.isfinite(df) else 1.0, -(0.0 if np.isnan(t) else t), direct_t,
             ratio, direct_f)
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def _constants(nk, n):
+    """Per environment: 1/n_k, 1/n_rest, 1/(n_k - 1), 1/(n_rest - 1) and Paulson's
+    2/(9 d1), 2/(9 d2)."""
+    K = nk.shape[0]
+    out = np.empty((K, 6))
+    for k in range(K):
+        nr = n - nk[k]
+        out[k, 0], out[k, 1] = 1.0 / nk[k], 1.0 / nr
+        out[k, 2], out[k, 3] = 1.0 / (nk[k] - 1.0), 1.0 / (nr - 1.0)
+        out[k, 4], out[k, 5] = 2.0 / (9.0 * (nk[k] - 1.0)), 2.0 / (9.0 * (nr - 1.0))
+    return out
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -246,6 +261,7 @@ def _screen_range(means, ss, nk, min_df, lo, hi, qmin, t_set, t_df, t_arg, f_set
     for k in range(K):
         n += nk[k]
     stat = np.empty((K, 7))
+    inv = _constants(nk, n)
     nt = lo * K
     nf = lo * K
     for b in range(lo, hi):
@@ -264,7 +280,7 @@ def _screen_range(means, ss, nk, min_df, lo, hi, qmin, t_set, t_df, t_arg, f_set
         zmax = -np.inf
         for k in range(K):
             stat[k] = _one_statistic(means[b, k], ss[b, k], ssum, grand, total, t2, nk[k],
-                                     n - nk[k], min_df)
+                                     n - nk[k], min_df, inv[k])
             for z in (stat[k, 0], stat[k, 1]):
                 if z < np.inf and z > zmax:
                     zmax = z
