@@ -96,11 +96,7 @@ def import_icp_rl():
 
 def best_of(fn, repeats):
     """(best wall seconds, last result) over `repeats` calls of fn()."""
-    best, out = float("inf"), None
-    for _ in range(max(1, repeats)):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
+    best, _, out = best_and_median(fn, repeats)
     return best, out
 
 

@@ -204,7 +204,8 @@ def screen_candidates(means: np.ndarray, ss: np.ndarray, sizes: np.ndarray,
 def combine_candidates(cand: ScreenedCandidates, pt: np.ndarray, pf: np.ndarray,
                        exact_fit: np.ndarray | None, factor: float) -> np.ndarray:
     """Each set's ``min(1, factor * 2 min p)`` over its candidates' tail p-values ``pt``,
-    ``pf`` and ``cand.qmin``; 1 where ``exact_fit`` (the approximate test's last step)."""
+    ``pf`` and ``cand.qmin``; 1 where ``exact_fit`` (the approximate test's last step).
+    ``cand.qmin`` is updated in place (it becomes each set's smallest p-value)."""
     B = len(cand.qmin)
     exact = (np.zeros(B, dtype=bool) if exact_fit is None
              else np.ascontiguousarray(exact_fit, dtype=bool))

@@ -82,18 +82,22 @@ def _one(G, idx_row, s, start, tol, L, w, bet, ok, pm, fs):
     return (rss if rss > 0.0 else 0.0), pm[s - 1]
 
 
+@nb.njit(cache=True, nogil=True)
+def _factor_workspace(m):
+    """One thread's arrays for ``_one`` on sets of up to ``m`` columns: the factor ``L``,
+    the forward solve ``w``, the coefficients, kept flags, prefix pivot minima and prefix
+    sums of ``w^2``."""
+    return (np.zeros((m, m)), np.zeros(m), np.zeros(m), np.zeros(m, dtype=np.bool_),
+            np.ones(m), np.zeros(m))
+
+
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def _statistics_range(G, Gk, dmean, idx, sizes, tol, lo, hi, beta, kept, rss, min_pivot,
                       means, ss):
     m = idx.shape[1]
     K = Gk.shape[0]
     p = G.shape[0] - 1
-    L = np.zeros((m, m))
-    w = np.zeros(m)
-    bet = np.zeros(m)
-    ok = np.zeros(m, dtype=np.bool_)
-    pm = np.ones(m)
-    fs = np.zeros(m)
+    L, w, bet, ok, pm, fs = _factor_workspace(m)
     cols = np.zeros(m, dtype=np.int64)
     prev = -1
     for b in range(lo, hi):
@@ -147,12 +151,7 @@ def statistics_serial(G, Gk, dmean, idx, sizes, tol, beta, kept, rss, min_pivot,
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def _inverse_diagonal_range(G, idx, sizes, tol, lo, hi, out):
     m = idx.shape[1]
-    L = np.zeros((m, m))
-    w = np.zeros(m)
-    bet = np.zeros(m)
-    ok = np.zeros(m, dtype=np.bool_)
-    pm = np.ones(m)
-    fs = np.zeros(m)
+    L, w, bet, ok, pm, fs = _factor_workspace(m)
     inv = np.zeros((m, m))
     prev = -1
     for b in range(lo, hi):

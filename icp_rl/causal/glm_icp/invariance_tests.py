@@ -80,19 +80,19 @@ def variance_ratio_pvalues(v1, n1, v2, n2) -> np.ndarray:
     both_zero = (v1 == 0) & (v2 == 0)
     F = np.where(both_zero, 1.0, F)
     upper = (F >= 1.0) & np.isfinite(F)
-    tail = _smaller_f_tail(df1, df2, F, F < 1.0, upper)
-    p = 2.0 * np.minimum(tail, 1.0 - tail)
-    return np.where(both_zero, 1.0, np.clip(p, 0.0, 1.0))
+    p = _two_sided_f(df1, df2, F, F < 1.0, upper)
+    return np.where(both_zero, 1.0, p)
 
 
-def _smaller_f_tail(df1, df2, F, lower, upper) -> np.ndarray:
-    """``F(df1, df2)`` lower tail where ``lower``, upper tail where ``upper``, else 0."""
+def _two_sided_f(df1, df2, F, lower, upper) -> np.ndarray:
+    """Two-sided F-test p-values from the smaller tail of ``F(df1, df2)``: the lower tail
+    where ``lower``, the upper tail where ``upper``, 0 elsewhere (an infinite ratio)."""
     tail = np.zeros(np.shape(F))
     if lower.any():
         tail[lower] = special.fdtr(df1[lower], df2[lower], F[lower])
     if upper.any():
         tail[upper] = special.fdtrc(df1[upper], df2[upper], F[upper])
-    return tail
+    return np.clip(2.0 * np.minimum(tail, 1.0 - tail), 0.0, 1.0)
 
 
 #: Screening applies to statistics whose degrees of freedom are at least this large.
@@ -208,9 +208,7 @@ def _compiled_approximate_pvalues(means, ss, nk, exact_fit) -> np.ndarray:
     (numba): the same candidates get the same exact tails, with no (B, K) temporaries."""
     cand = _kernels.screen_candidates(means, ss, nk, SCREEN_MIN_DF)
     pt = np.minimum(2.0 * special.stdtr(cand.t_df, cand.t_arg), 1.0)
-    ratio, upper = cand.f_ratio, cand.f_upper
-    tail = _smaller_f_tail(cand.f_d1, cand.f_d2, ratio, ~upper, upper)
-    pf = np.clip(2.0 * np.minimum(tail, 1.0 - tail), 0.0, 1.0)
+    pf = _two_sided_f(cand.f_d1, cand.f_d2, cand.f_ratio, ~cand.f_upper, cand.f_upper)
     return _kernels.combine_candidates(cand, pt, pf, exact_fit, means.shape[1] - 1)
 
 

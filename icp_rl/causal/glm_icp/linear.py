@@ -96,11 +96,8 @@ def icp_from_moments(
     log = _search(engine, accepted, alpha, test_spec, rows, sizes, m, c, total, stop_if_empty,
                   progress)
     store = log.store(p, consume=True)
-    pvalues = log.max_excluding
-    if pvalues is None and _kernels.active():  # numpy's reference: store.max_excluding()
-        pvalues = _kernels.max_excluding_levels(store.levels(), p)
     result = assemble_result(store, accepted, alpha, gof, describe_test(test_spec), m,
-                             log.complete, feature_names, labels, sizes, pvalues)
+                             log.complete, feature_names, labels, sizes, log.max_excluding)
     notes = conditioning_notes(engine, feature_names)
     if isinstance(rows, tuple) and test_spec in ("approximate", "exact"):
         best, coef = log.best if log.best is not None else (_best_set(store, c), None)

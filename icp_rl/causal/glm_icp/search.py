@@ -22,6 +22,7 @@ from tqdm.auto import tqdm
 from ..._progress import show_progress
 from .._subsets import SetList, SetPValues
 from ..result import EnvironmentSummary, ICPResult, SetCoefficients
+from . import _kernels
 
 __all__ = ["MAX_EXHAUSTIVE_SETS", "PROGRESS_THRESHOLD", "AcceptedSets", "SearchLog",
            "assemble_result", "progress_bar", "describe_test", "walk_subsets"]
@@ -229,7 +230,8 @@ def assemble_result(store: SetPValues, accepted: AcceptedSets, alpha: float, gof
                     labels: Sequence, sizes: np.ndarray,
                     max_excluding: np.ndarray | None = None) -> ICPResult:
     """The [`ICPResult`][icp_rl.causal.result.ICPResult] of a finished search
-    (``max_excluding``: the per-variable p-values, if the search computed them)."""
+    (``max_excluding``: the per-variable p-values, if the search computed them; else
+    they come from the store, compiled once the kernels are loaded)."""
     p = len(feature_names)
     best = max((float(pv.max()) for _, pv in store.levels() if len(pv)), default=0.0)
     rejected = best <= gof
@@ -244,7 +246,9 @@ def assemble_result(store: SetPValues, accepted: AcceptedSets, alpha: float, gof
         conf_int = None
         maximin = None
     else:
-        pvalues = store.max_excluding() if max_excluding is None else max_excluding
+        pvalues = max_excluding if max_excluding is not None else (
+            _kernels.max_excluding_levels(store.levels(), p) if _kernels.active()
+            else store.max_excluding())  # the compiled kernel, or numpy's reference
         conf_int, maximin = accepted.intervals()
     if not complete:
         notes.append("stop_if_empty: supersets of the running estimate were skipped or the "
