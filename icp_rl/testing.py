@@ -128,12 +128,12 @@ def scms(max_variables: int = 6, *, min_variables: int = 3, max_expected_degree:
 @st.composite
 def _scms(draw: st.DrawFn, min_variables: int, max_variables: int, max_degree: float,
           nonlinear: bool | None, noise: str | None) -> SCM:
-    n = draw(st.integers(min_variables, max_variables), label="n_variables")
+    n = draw(st.integers(min_variables, max_variables))
     if nonlinear is None:
-        nonlinear = draw(st.booleans(), label="nonlinear")
+        nonlinear = draw(st.booleans())
     if noise is None:
-        noise = draw(st.sampled_from((*NOISE_KINDS, "mixed")), label="noise")
-    rng = np.random.default_rng(draw(_SEEDS, label="seed"))
+        noise = draw(st.sampled_from((*NOISE_KINDS, "mixed")))
+    rng = np.random.default_rng(draw(_SEEDS))
     degree = float(rng.uniform(0.5, max_degree))
     return random_scm(n, degree, nonlinear=bool(nonlinear), noise=noise, rng=rng)
 
@@ -191,10 +191,10 @@ def _multi_environment_data(draw: st.DrawFn, scm_strategy: st.SearchStrategy[SCM
                             min_environments: int, max_environments: int, min_rows: int,
                             max_rows: int, max_intervened: int, kinds: tuple[str, ...],
                             include_observational: bool) -> MultiEnvironmentData:
-    scm = draw(scm_strategy, label="scm")
-    n_env = draw(st.integers(min_environments, max_environments), label="n_environments")
-    sizes = {e: draw(st.integers(min_rows, max_rows), label=f"rows[{e}]") for e in range(n_env)}
-    seed = draw(_SEEDS, label="data_seed")
+    scm = draw(scm_strategy)
+    n_env = draw(st.integers(min_environments, max_environments))
+    sizes = {e: draw(st.integers(min_rows, max_rows)) for e in range(n_env)}
+    seed = draw(_SEEDS)
     rng = np.random.default_rng(seed)
     cap = min(max_intervened, len(scm.predictors))
     interventions = {
