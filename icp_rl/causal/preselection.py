@@ -34,6 +34,16 @@ def _standardised(gram: np.ndarray, cross: np.ndarray) -> tuple[np.ndarray, np.n
     return gram * inv[:, None] * inv[None, :], cross * inv, ok
 
 
+def _alpha_grid(U: np.ndarray, v: np.ndarray, n_alphas: int, eps: float) -> np.ndarray:
+    """The penalties ``lasso_path`` would choose for ``n_alphas`` (a log grid from the
+    smallest penalty that selects nothing down to ``eps`` times it), passed explicitly:
+    ``alphas=<int>`` is accepted by scikit-learn >= 1.7 only, ``n_alphas`` by < 1.9 only."""
+    alpha_max = float(np.abs(U.T @ v).max()) / len(v) if len(v) else 0.0
+    if not alpha_max > 0:
+        return np.full(n_alphas, np.finfo(float).resolution)
+    return np.geomspace(alpha_max, alpha_max * eps, num=n_alphas)
+
+
 def _lasso_walk(gram: np.ndarray, cross: np.ndarray, n: int, max_selected: int,
                 n_alphas: int = 100) -> list[int]:
     from sklearn.exceptions import ConvergenceWarning
@@ -48,7 +58,8 @@ def _lasso_walk(gram: np.ndarray, cross: np.ndarray, n: int, max_selected: int,
     v = solve_triangular(U, c, trans="T")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
-        _, coefs, _ = lasso_path(U, v, alphas=n_alphas, eps=1e-3, precompute=True)
+        _, coefs, _ = lasso_path(U, v, alphas=_alpha_grid(U, v, n_alphas, eps=1e-3),
+                                 precompute=True)
     active = coefs != 0
     active[~ok] = False
     nnz = active.sum(axis=0)
