@@ -85,7 +85,7 @@ def assemble_rows(
                             n_actions=n_actions)
     done = term | trunc
     env_codes = np.zeros(n, dtype=np.int64) if env_rows is None \
-        else pd.factorize(pd.Series(env_rows, dtype=object))[0].astype(np.int64)
+        else pd.factorize(np.asarray(env_rows, dtype=object))[0].astype(np.int64)
 
     if episode is not None:
         ep = to_numpy(episode, nm["episode"])
@@ -95,7 +95,7 @@ def assemble_rows(
             raise ValueError(f"{nm['episode']} contains missing ids; give every row one")
         if ep.dtype.kind == "f" and np.all(ep == np.round(ep)):
             ep = ep.astype(np.int64)
-        ep_codes = pd.factorize(pd.Series(ep, dtype=object))[0].astype(np.int64)
+        ep_codes = pd.factorize(np.asarray(ep, dtype=object))[0].astype(np.int64)
         ep_out = ep.astype(np.int64) if ep.dtype.kind in "iu" else ep_codes
     else:
         start = np.ones(n, dtype=bool)
