@@ -14,8 +14,12 @@ install numba``, the ``fast`` extra) the numpy path is used.
 
 from __future__ import annotations
 
+import atexit
 import importlib.util
+import logging
 import os
+import shutil
+import tempfile
 from typing import NamedTuple
 
 import numpy as np
@@ -28,6 +32,13 @@ __all__ = ["available", "active", "load_compiled_kernels", "load_for",
 
 _DISABLED = os.environ.get("ICP_RL_NO_NUMBA", "") not in ("", "0")
 _compiled = None
+_LOG = logging.getLogger("icp_rl")
+
+#: What the first compiled search in a new environment costs, measured by
+#: ``benchmarks/first_compile.py`` (numba compiles the kernels and caches their machine
+#: code; later processes load the cache in about a second). Shown while it happens.
+FIRST_COMPILE_NOTE = ("loading the compiled kernels: about 1 s, or up to about 30 s the first time "
+                      "after install while numba compiles and caches them")
 
 
 #: Searches of at least this many sets load the compiled kernels (importing numba and
@@ -79,11 +90,42 @@ def load_for(n_sets: int) -> bool:
     return active()
 
 
+def will_load(n_sets: int) -> bool:
+    """Whether a search of ``n_sets`` sets will load (and, the first time after install,
+    compile) the kernels: large enough, numba available, not loaded yet."""
+    return n_sets >= LOAD_MIN_SETS and _compiled is None and available()
+
+
+def _import_compiled_module():
+    """Import the numba module. Its functions cache their machine code (``cache=True``) next
+    to the source or in the user's cache directory; where neither is writable (a wheel in a
+    read-only site-packages, a read-only home), numba refuses to decorate them, so they are
+    cached in a private temporary directory for this process instead (removed at exit:
+    such an install compiles once per process)."""
+    try:
+        from . import _kernels_numba as k
+    except RuntimeError as exc:
+        if "cannot cache function" not in str(exc):
+            raise
+        import numba
+
+        private = tempfile.mkdtemp(prefix="icp_rl-numba-")
+        atexit.register(shutil.rmtree, private, ignore_errors=True)
+        _LOG.info("icp_rl: no writable numba cache next to the package or in the user's "
+                  "cache directory; compiling the kernels into %s for this process "
+                  "(set NUMBA_CACHE_DIR to keep them)", private)
+        previous, numba.config.CACHE_DIR = numba.config.CACHE_DIR, private
+        try:  # the cache location is chosen when a function is decorated
+            from . import _kernels_numba as k
+        finally:
+            numba.config.CACHE_DIR = previous
+    return k
+
+
 def _kernels():
     global _compiled
     if _compiled is None:
-        from . import _kernels_numba as k
-
+        k = _import_compiled_module()
         _compiled = {"statistics": (k.statistics, k.statistics_serial),
                      "inverse_diagonal": (k.inverse_diagonal, k.inverse_diagonal_serial),
                      "screen": (k.screen, k.screen_serial),

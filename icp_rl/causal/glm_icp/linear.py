@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import logging
 from collections.abc import Callable, Sequence
 from math import comb
 from typing import NamedTuple
@@ -36,12 +37,15 @@ from .robust_test import robust_pvalues
 from .search import (
     MAX_EXHAUSTIVE_SETS,
     AcceptedSets,
+    NoteUntilFirstUpdate,
     SearchLog,
     assemble_result,
     describe_test,
     progress_bar,
     walk_subsets,
 )
+
+_LOG = logging.getLogger("icp_rl")
 
 __all__ = ["icp_from_moments", "MAX_EXHAUSTIVE_SETS"]
 
@@ -178,6 +182,11 @@ def _search(engine: LinearEngine, accepted: AcceptedSets, alpha: float, test_spe
     # The search is thousands of small BLAS calls: one BLAS thread each (a second thread
     # only adds wake-ups, and halves the speed when another process is busy).
     limits = _single_blas_thread()
+    if test_spec == "approximate" and _kernels.will_load(total):
+        # the first large search of a process loads the kernels (compiles them once after
+        # install): say so while it happens, on the bar and in the log
+        _LOG.info("icp_rl: %s", _kernels.FIRST_COMPILE_NOTE)
+        bar = NoteUntilFirstUpdate(bar, "ICP", _kernels.FIRST_COMPILE_NOTE)
     compiled = test_spec == "approximate" and _kernels.load_for(total)
     lattice = (_lattice_pvalues(engine, p, m, c, sizes, alpha)
                if compiled and total <= LATTICE_MAX and not stop_if_empty else None)

@@ -45,8 +45,34 @@ class _NoBar:
     def update(self, n: int = 1) -> None:
         pass
 
+    def set_description(self, desc: str) -> None:
+        pass
+
     def close(self) -> None:
         pass
+
+
+class NoteUntilFirstUpdate:
+    """A bar that shows ``note`` in its description until its first update (the first
+    chunk of sets tested), then its own description again."""
+
+    def __init__(self, bar, desc: str, note: str):
+        self.bar, self.desc = bar, desc
+        self.pending = True
+        bar.set_description(f"{desc} ({note})")
+
+    def update(self, n: int = 1) -> None:
+        if self.pending:
+            self.pending = False
+            self.bar.set_description(self.desc)
+        self.bar.update(n)
+
+    def set_description(self, desc: str) -> None:
+        self.desc = desc
+        self.bar.set_description(desc)
+
+    def close(self) -> None:
+        self.bar.close()
 
 
 def progress_bar(total: int, progress: bool | None, desc: str) -> tqdm | _NoBar:
