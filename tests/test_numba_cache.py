@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -66,3 +67,53 @@ def test_kernels_compile_without_a_writable_cache(tmp_path: Path) -> None:
     assert not record["cache_dir_after"]
     # ... and the per-process directory is removed at exit
     assert list(private_tmp.iterdir()) == []
+
+
+FIRST_SEARCH = r"""
+import logging, sys
+import numpy as np
+import icp_rl
+logging.basicConfig(level=logging.INFO, stream=sys.stdout, format="LOG %(message)s")
+
+
+class Terminal:  # stderr as a terminal, so that the bar is drawn
+    def __init__(self, stream):
+        self.stream = stream
+
+    def write(self, text):
+        return self.stream.write(text)
+
+    def flush(self):
+        self.stream.flush()
+
+    def isatty(self):
+        return True
+
+
+sys.stderr = Terminal(sys.stderr)
+rng = np.random.default_rng(0)
+env = np.repeat([0, 1], 60)
+X = rng.normal(size=(120, 17))
+y = X[:, 0] + rng.normal(size=120)
+icp_rl.icp(X, y, env, max_set_size=17, progress=True)   # 2^17 sets: loads the kernels
+print("SECOND")
+sys.stderr.write("\nSECOND\n")
+icp_rl.icp(X, y, env, max_set_size=17, progress=True)   # already loaded: no note
+"""
+
+
+def test_first_large_search_says_it_loads_the_kernels() -> None:
+    from icp_rl.causal.glm_icp._kernels import FIRST_COMPILE_NOTE
+
+    env = {k: v for k, v in os.environ.items() if k != "ICP_RL_NO_NUMBA"}
+    out = subprocess.run([sys.executable, "-c", FIRST_SEARCH], env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    first_log, second_log = out.stdout.split("SECOND")
+    assert first_log.count(FIRST_COMPILE_NOTE) == 1 and FIRST_COMPILE_NOTE not in second_log
+    # tqdm draws its bars on stderr: the note is on the first search's bar only
+    bars = re.split(r"[\r\n]", out.stderr.split("SECOND")[0])
+    noted = [i for i, b in enumerate(bars) if FIRST_COMPILE_NOTE in b]
+    plain = [i for i, b in enumerate(bars) if "ICP:" in b and FIRST_COMPILE_NOTE not in b]
+    assert noted and plain
+    assert max(noted) < max(plain)  # the bar returns to plain "ICP" after the first chunk
