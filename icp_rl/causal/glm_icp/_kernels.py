@@ -37,8 +37,8 @@ _LOG = logging.getLogger("icp_rl")
 #: What the first compiled search in a new environment costs, measured by
 #: ``benchmarks/first_compile.py`` (numba compiles the kernels and caches their machine
 #: code; later processes load the cache in about a second). Shown while it happens.
-FIRST_COMPILE_NOTE = ("loading the compiled kernels: about 1 s, or about 15 s on 2 cores the first time "
-                      "after install while numba compiles and caches them")
+FIRST_COMPILE_NOTE = ("loading the compiled kernels: about 1 s, or about 15 s on 2 cores the "
+                      "first time after install while numba compiles and caches them")
 
 
 #: Searches of at least this many sets load the compiled kernels (importing numba and
