@@ -377,12 +377,25 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return run_linear_demo(args.out, args.seeds, args.quiet)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineErrorParser(
-        prog="icp-rl", description=__doc__.split("\n\n")[0],
-        epilog=__doc__.split("\n\n", 1)[1], formatter_class=argparse.RawTextHelpFormatter)
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineErrorParser)
+def _add_test_options(p: argparse.ArgumentParser) -> None:
+    """``--alpha``, ``--test`` and ``--max-set-size``: the options of every ICP search."""
+    p.add_argument("--alpha", type=finite_float, default=0.05)
+    p.add_argument("--test", default="approximate",
+                   choices=["approximate", "normal", "exact", "robust"])
+    p.add_argument("--max-set-size", type=int_at_least(0), default=None)
 
+
+def _add_output_options(p: argparse.ArgumentParser, json_help: str, plot_help: str) -> None:
+    """``--batch-rows``, ``--json``, ``--plot`` and ``--quiet`` (the last options)."""
+    p.add_argument("--batch-rows", type=int_at_least(1), default=None,
+                   help="Parquet: rows per record batch (bounds memory; default 65536)")
+    p.add_argument("--json", metavar="OUT", help=json_help)
+    p.add_argument("--plot", metavar="OUT", help=plot_help)
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _add_icp_command(sub: argparse._SubParsersAction) -> None:
+    """``icp-rl icp``: ICP on a CSV/Parquet table."""
     p = sub.add_parser("icp", help="invariant causal prediction on a CSV/Parquet table",
                        formatter_class=argparse.RawTextHelpFormatter,
                        epilog="Example:\n  icp-rl icp data.csv --target Y --env E "
@@ -392,24 +405,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target", required=True, help="response column")
     p.add_argument("--env", required=True, help="environment column")
     p.add_argument("--predictors", nargs="+", help="predictor columns (default: the rest)")
-    p.add_argument("--alpha", type=finite_float, default=0.05)
-    p.add_argument("--test", default="approximate",
-                   choices=["approximate", "normal", "exact", "robust"])
-    p.add_argument("--max-set-size", type=int_at_least(0), default=None)
+    _add_test_options(p)
     p.add_argument("--preselection", choices=["lasso", "stability", "boosting"])
     p.add_argument("--max-preselected", type=int_at_least(1), default=DefaultInt(8),
                    help="with --preselection (default 8)")
-    p.add_argument("--batch-rows", type=int_at_least(1), default=None,
-                   help="Parquet: rows per record batch (bounds memory; default 65536)")
-    p.add_argument("--json", metavar="OUT", help="save the result (ICPResult.to_dict)")
-    p.add_argument("--plot", metavar="OUT", help="save p-values and intervals (PNG)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_output_options(p, "save the result (ICPResult.to_dict)",
+                        "save p-values and intervals (PNG)")
     p.set_defaults(func=cmd_icp)
 
-    s = sub.add_parser("select-state", help="causal state variables from logged transitions",
-                       formatter_class=argparse.RawTextHelpFormatter,
-                       epilog=TRANSITION_COLUMNS + "\nExample:\n  icp-rl select-state "
-                              "log.parquet --env environment --json state.json")
+
+def _add_state_sources(s: argparse.ArgumentParser) -> None:
+    """The sources of ``select-state`` and how their environments are labelled."""
     s.add_argument("data", help="transitions: CSV, Parquet (a file, directory or glob, "
                                 "streamed), .npz, a Stable-Baselines3 buffer (.pkl) or a "
                                 "local Minari dataset id")
@@ -422,10 +428,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--trust-pickle", action="store_true",
                    help="allow reading .pkl replay buffers (unpickling runs code: only "
                         "for files you made)")
-    s.add_argument("--alpha", type=finite_float, default=0.05)
-    s.add_argument("--test", default="approximate",
-                   choices=["approximate", "normal", "exact", "robust"])
-    s.add_argument("--max-set-size", type=int_at_least(0), default=None)
+
+
+def _add_state_search_options(s: argparse.ArgumentParser) -> None:
+    """How ``select-state`` searches: the tests, actions, method and thinning."""
+    _add_test_options(s)
     s.add_argument("--actions", default="covariate", choices=["covariate", "candidate",
                                                               "ignore"])
     s.add_argument("--on-rejected", default="significant",
@@ -439,6 +446,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "alpha / state_dim")
     s.add_argument("--every", type=int_at_least(1), default=1,
                    help="keep every k-th step per episode")
+
+
+def _add_layout_options(s: argparse.ArgumentParser) -> None:
+    """The column names of transition tables (``TransitionLayout``) and ``--no-next``."""
     s.add_argument("--obs-prefix", default=DefaultStr("obs_"))
     s.add_argument("--next-prefix", default=DefaultStr("next_obs_"))
     s.add_argument("--action-prefix", default=DefaultStr("action_"))
@@ -448,19 +459,41 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--truncated", default=DefaultStr("truncated"))
     s.add_argument("--no-next", action="store_true",
                    help="no next_obs_ columns: pair consecutive rows of each episode")
-    s.add_argument("--batch-rows", type=int_at_least(1), default=None,
-                   help="Parquet: rows per record batch (bounds memory; default 65536)")
-    s.add_argument("--json", metavar="OUT", help="save the result (CausalStateResult.to_dict)")
-    s.add_argument("--plot", metavar="OUT", help="save the causal graph (PNG)")
-    s.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _add_select_state_command(sub: argparse._SubParsersAction) -> None:
+    """``icp-rl select-state``: causal state variables from logged transitions."""
+    s = sub.add_parser("select-state", help="causal state variables from logged transitions",
+                       formatter_class=argparse.RawTextHelpFormatter,
+                       epilog=TRANSITION_COLUMNS + "\nExample:\n  icp-rl select-state "
+                              "log.parquet --env environment --json state.json")
+    _add_state_sources(s)
+    _add_state_search_options(s)
+    _add_layout_options(s)
+    _add_output_options(s, "save the result (CausalStateResult.to_dict)",
+                        "save the causal graph (PNG)")
     s.set_defaults(func=cmd_select_state)
 
+
+def _add_demo_command(sub: argparse._SubParsersAction) -> None:
+    """``icp-rl demo``: the paper's linear experiment at a small size."""
     d = sub.add_parser("demo", help="the paper's linear experiment at a small size "
                                     "(same as make demo)")
     d.add_argument("--out", default="demo_output")
     d.add_argument("--seeds", type=int_at_least(1), default=0, help="seeds (default 5)")
     d.add_argument("--quiet", action="store_true")
     d.set_defaults(func=cmd_demo)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``icp-rl`` parser: the ``icp``, ``select-state`` and ``demo`` subcommands."""
+    parser = OneLineErrorParser(
+        prog="icp-rl", description=__doc__.split("\n\n")[0],
+        epilog=__doc__.split("\n\n", 1)[1], formatter_class=argparse.RawTextHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineErrorParser)
+    _add_icp_command(sub)
+    _add_select_state_command(sub)
+    _add_demo_command(sub)
     return parser
 
 

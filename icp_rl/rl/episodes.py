@@ -18,6 +18,7 @@ from ..io.accumulate import Accumulation
 from .adapters._common import encode_actions, rows2d, space_categories, to_numpy
 from .adapters.minari_data import _EPISODE_ATTRS, is_minari_source
 from .layout import TransitionLayout
+from .moments import TransitionMoments
 
 __all__ = ["episode_moments", "is_episode_source", "hdf5_episodes"]
 
@@ -79,8 +80,6 @@ def episode_moments(source: Any, *, environment: Any, n_actions: int | None = No
     >>> tm.n, tm.labels, tm.accounting
     (12, ('expert',), {'read': 12, 'kept': 12, 'episodes': 3})
     """
-    from .logged import TransitionMoments, _columns
-
     if isinstance(source, (str, os.PathLike)):
         episodes: Iterable[Any] = hdf5_episodes(source)
         space = None
@@ -121,8 +120,8 @@ def episode_moments(source: Any, *, environment: Any, n_actions: int | None = No
             raise ValueError(f"{where} has {act.shape[0]} actions for {steps} rewards")
         if acc is None:
             d, a = obs.shape[1], act.shape[1]
-            cols = _columns([f"x{j + 1}" for j in range(d)], [f"a{j + 1}" for j in range(a)],
-                            TransitionLayout())
+            cols = TransitionLayout().moment_columns([f"x{j + 1}" for j in range(d)],
+                                                     [f"a{j + 1}" for j in range(a)])
             acc = Accumulation(cols)
             code = acc.labels.codes_of([environment])[0]
         if obs.shape[1] != d or act.shape[1] != a:

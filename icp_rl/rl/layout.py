@@ -15,12 +15,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-import pandas as pd
-
-from ..io.frames import frame_block, frame_column
-from .transitions import TransitionTable
-
 __all__ = ["TransitionLayout", "ResolvedLayout"]
 
 
@@ -129,6 +123,22 @@ class TransitionLayout:
             truncated_column=self.truncated if self.truncated in cols else None,
         )
 
+    def moment_columns(self, state_names: Sequence[str], action_names: Sequence[str]
+                       ) -> list[str]:
+        """``[state, actions, reward, next state]`` column names for these variables.
+
+        The columns linear MISA needs, as ``ResolvedLayout.moment_columns`` names them for
+        a source in this layout.
+
+        Examples
+        --------
+        >>> TransitionLayout().moment_columns(["x"], ["a"])
+        ['obs_x', 'action_a', 'reward', 'next_obs_x']
+        """
+        return ([self.obs_prefix + s for s in state_names]
+                + [self.action_prefix + a for a in action_names] + [self.reward]
+                + [self.next_prefix + s for s in state_names])
+
     def matches(self, columns: Sequence[Any]) -> bool:
         """Whether the columns are in this layout (without raising)."""
         try:
@@ -141,83 +151,3 @@ class TransitionLayout:
 def _short(cols: list[str], k: int = 20) -> str:
     return str(cols) if len(cols) <= k else f"{cols[:k]} and {len(cols) - k} more"
 
-
-def table_to_dataframe(table: TransitionTable, layout: TransitionLayout | None = None
-                       ) -> pd.DataFrame:
-    lay = layout or TransitionLayout()
-    cols: dict[str, Any] = {}
-    for j, name in enumerate(table.state_names):
-        cols[lay.obs_prefix + name] = table.observations[:, j]
-    for j, name in enumerate(table.action_names):
-        cols[lay.action_prefix + name] = table.actions[:, j]
-    cols[lay.reward] = table.rewards
-    for j, name in enumerate(table.state_names):
-        cols[lay.next_prefix + name] = table.next_observations[:, j]
-    cols[lay.environment] = table.environment
-    cols[lay.episode] = table.episode
-    cols[lay.terminated] = table.terminated
-    cols[lay.truncated] = table.truncated
-    return pd.DataFrame(cols)
-
-
-def table_from_dataframe(df: pd.DataFrame, layout: TransitionLayout | None = None,
-                         where: str = "df") -> TransitionTable:
-    lay = layout or TransitionLayout()
-    if not isinstance(df, pd.DataFrame):
-        raise TypeError(f"df must be a pandas DataFrame, got {type(df).__name__}")
-    r = lay.resolve(df.columns, where)
-    env = df[r.environment_column]
-    if env.isna().any():
-        raise ValueError(f"{where}: column {r.environment_column!r} has missing environment "
-                         "labels; give every transition one")
-
-    def optional(col: str | None, kind: str) -> np.ndarray | None:
-        if col is None:
-            return None
-        s = df[col]
-        if s.isna().any():
-            raise ValueError(f"{where}: column {col!r} has missing values")
-        arr = s.to_numpy()
-        if kind == "episode" and arr.dtype.kind == "f" and np.all(arr == np.round(arr)):
-            arr = arr.astype(np.int64)
-        if kind == "episode" and arr.dtype.kind not in "iu":
-            raise TypeError(f"{where}: column {col!r} must hold integer episode ids, got "
-                            f"dtype {arr.dtype}")
-        return arr
-
-    n = len(df)
-    return TransitionTable(
-        frame_block(df, r.obs_columns, where), frame_block(df, r.action_columns, where),
-        frame_column(df, r.reward_column, where), frame_block(df, r.next_columns, where),
-        env.to_numpy(), optional(r.episode_column, "episode"),
-        optional(r.terminated_column, "flag"), optional(r.truncated_column, "flag"),
-        r.state_names, r.action_names, {"read": n, "kept": n})
-
-
-def table_to_parquet(table: TransitionTable, path: Any, **kwargs: Any) -> None:
-    try:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-    except ImportError as exc:  # pragma: no cover - depends on the installation
-        raise ImportError("writing Parquet needs pyarrow: pip install 'icp_rl[io]'") from exc
-    frame = table_to_dataframe(table)
-    labels = table.environment_labels
-    if not all(isinstance(v, (str, int, np.integer)) and not isinstance(v, bool)
-               for v in labels) or len({type(v) for v in labels}) > 1:
-        raise TypeError("to_parquet writes environment labels that are all strings or all "
-                        f"integers; got {list(labels)}; relabel with with_environment()")
-    if labels and isinstance(labels[0], str):
-        frame[TransitionLayout().environment] = frame["environment"].astype(str)
-    pq.write_table(pa.Table.from_pandas(frame, preserve_index=False), path, **kwargs)
-
-
-def table_from_parquet(path: Any, layout: TransitionLayout | None = None) -> TransitionTable:
-    from ..io.parquet import ParquetSource
-
-    lay = layout or TransitionLayout()
-    source = ParquetSource(path)
-    r = lay.resolve(source.column_names, source.describe())
-    wanted = list(r.moment_columns) + [r.environment_column] + [
-        c for c in (r.episode_column, r.terminated_column, r.truncated_column) if c]
-    frame = source.read_pandas(wanted)
-    return table_from_dataframe(frame, lay, where=source.describe())

@@ -12,7 +12,7 @@ episodes (episode by episode).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import os
 from typing import Any
 
 import numpy as np
@@ -20,100 +20,30 @@ import pandas as pd
 
 from ..causal.moments import EnvironmentMoments, Moments
 from ..io.accumulate import CHUNK_ROWS, Accumulation, PartialMoments, SourceMoments
+from ..io.sources import (
+    column_names,
+    describe_source,
+    is_table_source,
+    open_source,
+    source_moments,
+)
+from .episodes import episode_moments, is_episode_source
 from .layout import TransitionLayout
+from .moments import TransitionMoments
 from .transitions import TransitionTable
 
 __all__ = ["TransitionMoments", "transition_moments", "is_streamed_source", "moment_records",
            "from_moment_records"]
 
 
-@dataclass(frozen=True)
-class TransitionMoments:
-    """Per-environment moments of ``[state, actions, reward, next state]``.
-
-    Attributes
-    ----------
-    stats : SourceMoments
-        The moments, with columns ``obs_<name>..., action_<name>..., reward,
-        next_obs_<name>...``, the environment labels and the accounting.
-    state_names, action_names : tuple of str
-    """
-
-    stats: SourceMoments
-    state_names: tuple[str, ...]
-    action_names: tuple[str, ...]
-    #: The in-memory table the moments were computed from (None when streamed): its rows
-    #: let ICP refit ill-conditioned sets by QR without a copy of the data.
-    table: TransitionTable | None = field(default=None, repr=False, compare=False)
-
-    @property
-    def labels(self) -> tuple:
-        return self.stats.labels
-
-    @property
-    def n(self) -> int:
-        return self.stats.n
-
-    @property
-    def accounting(self) -> dict[str, int]:
-        return dict(self.stats.accounting)
-
-    @property
-    def state_dim(self) -> int:
-        return len(self.state_names)
-
-    @property
-    def action_dim(self) -> int:
-        return len(self.action_names)
-
-    def state_columns(self) -> list[int]:
-        return list(range(self.state_dim))
-
-    def action_columns(self) -> list[int]:
-        return list(range(self.state_dim, self.state_dim + self.action_dim))
-
-    def reward_column(self) -> int:
-        return self.state_dim + self.action_dim
-
-    def next_column(self, name: str) -> int:
-        return self.reward_column() + 1 + self.state_names.index(name)
-
-    def merge(self, other: TransitionMoments) -> TransitionMoments:
-        """Both sources' transitions (e.g. one Minari dataset per environment); labels
-        they share are the same environment. Exact."""
-        if (other.state_names, other.action_names) != (self.state_names, self.action_names):
-            raise ValueError("cannot merge moments of different state or action names: "
-                             f"{self.state_names}/{self.action_names} vs "
-                             f"{other.state_names}/{other.action_names}")
-        a, b = self.stats, other.stats
-        part = PartialMoments(list(a.labels), list(a.moments.per_environment), a.n).merge(
-            PartialMoments(list(b.labels), list(b.moments.per_environment), b.n))
-        accounting = dict(a.accounting)
-        for k, v in b.accounting.items():
-            accounting[k] = accounting.get(k, 0) + int(v)
-        stats = SourceMoments(EnvironmentMoments(tuple(part.per_label)), a.columns,
-                              tuple(part.labels), accounting)
-        return TransitionMoments(stats, self.state_names, self.action_names)
-
-
-def _columns(state_names, action_names, layout: TransitionLayout) -> list[str]:
-    return ([layout.obs_prefix + s for s in state_names]
-            + [layout.action_prefix + a for a in action_names] + [layout.reward]
-            + [layout.next_prefix + s for s in state_names])
-
-
 def is_streamed_source(obj: Any) -> bool:
     """Parquet paths and Datasets, Dask DataFrames and DataFrames in the layout."""
-    from ..io.sources import is_table_source
-
     if isinstance(obj, pd.DataFrame):
         return TransitionLayout().matches(obj.columns)
     return is_table_source(obj) or _is_episode_file(obj)
 
 
 def _is_episode_file(obj: Any) -> bool:
-    import os
-
     return isinstance(obj, (str, os.PathLike)) and os.fspath(obj).lower().endswith(
         (".h5", ".hdf5"))
 
@@ -122,7 +52,7 @@ def table_moments(table: TransitionTable, chunk_rows: int = CHUNK_ROWS) -> Trans
     """One chunked pass over a table's arrays (one chunk copied at a time)."""
     d, a = table.state_dim, table.action_dim
     layout = TransitionLayout()
-    cols = _columns(table.state_names, table.action_names, layout)
+    cols = layout.moment_columns(table.state_names, table.action_names)
     acc = Accumulation(cols)
     remap = acc.labels.codes_of(table.environment_labels)
     Z = np.empty((min(len(table), chunk_rows), 2 * d + a + 1))
@@ -178,9 +108,6 @@ def transition_moments(source: Any, *, layout: TransitionLayout | None = None,
     ...                  tm.stats.moments.pooled().raw_comoment()))
     True
     """
-    from ..io.sources import column_names, describe_source, open_source, source_moments
-    from .episodes import episode_moments, is_episode_source
-
     if isinstance(source, TransitionTable):
         return table_moments(source, batch_rows or CHUNK_ROWS)
     if is_episode_source(source) or _is_episode_file(source):

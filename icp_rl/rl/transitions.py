@@ -10,6 +10,8 @@ import numpy as np
 import pandas as pd
 
 from .._arrays import _all_finite, _label
+from .layout import TransitionLayout
+from .table_io import dataframe_fields, parquet_frame, table_to_dataframe, table_to_parquet
 
 __all__ = ["TransitionTable", "one_hot_actions", "encode_labels"]
 
@@ -393,8 +395,6 @@ class TransitionTable:
         >>> TransitionTable.from_dataframe(t.to_dataframe()).state_names
         ('x1',)
         """
-        from .layout import table_to_dataframe
-
         return table_to_dataframe(self)
 
     def to_parquet(self, path: Any, **kwargs: Any) -> None:
@@ -405,8 +405,6 @@ class TransitionTable:
         [`read_parquet`][icp_rl.rl.transitions.TransitionTable.read_parquet], stream it
         into [`icp_rl.select_causal_state`][icp_rl.abstractions.linear_misa.select_causal_state],
         or pass it to ``icp-rl select-state``."""
-        from .layout import table_to_parquet
-
         table_to_parquet(self, path, **kwargs)
 
     @classmethod
@@ -415,9 +413,7 @@ class TransitionTable:
         [`to_dataframe`][icp_rl.rl.transitions.TransitionTable.to_dataframe] layout; ``layout``
         overrides the column names (see
         [`icp_rl.rl.TransitionLayout`][icp_rl.rl.layout.TransitionLayout])."""
-        from .layout import TransitionLayout, table_from_dataframe
-
-        return table_from_dataframe(df, TransitionLayout(**layout))
+        return TransitionTable(**dataframe_fields(df, TransitionLayout(**layout)))
 
     @classmethod
     def read_parquet(cls, path: Any, **layout: Any) -> TransitionTable:
@@ -426,9 +422,9 @@ class TransitionTable:
         layout) into memory. To analyse files larger than memory, pass the path to
         [`icp_rl.select_causal_state`][icp_rl.abstractions.linear_misa.select_causal_state]
         instead, which streams it."""
-        from .layout import TransitionLayout, table_from_parquet
-
-        return table_from_parquet(path, TransitionLayout(**layout))
+        lay = TransitionLayout(**layout)
+        frame, where = parquet_frame(path, lay)
+        return TransitionTable(**dataframe_fields(frame, lay, where))
 
 
 def _rebuild(obs, act, rew, nxt, codes, episode, term, trunc, names, anames, acc, labels):

@@ -30,26 +30,11 @@ _DEFAULT_NAMES = {
 }
 
 
-def assemble_rows(
-    *,
-    observations: Any,
-    actions: Any,
-    rewards: Any,
-    next_observations: Any = None,
-    terminated: Any = None,
-    truncated: Any = None,
-    episode: Any = None,
-    environment: Any,
-    state_names: Sequence[str] | None = None,
-    action_names: Sequence[str] | None = None,
-    discrete_actions: bool | None = None,
-    n_actions: int | None = None,
-    names: Mapping[str, str] | None = None,
-) -> TransitionTable:
-    """Row-wise arrays to a TransitionTable (the engine of ``from_arrays``, ``from_d4rl``
-    and ``from_dataframe``); ``names`` maps each field to the argument name used in errors.
-    """
-    nm = {**_DEFAULT_NAMES, **(names or {})}
+def _row_arrays(nm: Mapping[str, str], observations: Any, actions: Any, rewards: Any,
+                next_observations: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                 np.ndarray | None]:
+    """Observations ``(n, d)``, raw actions, rewards ``(n,)`` and next observations (or
+    None), checked for shape; errors use the argument names in ``nm``."""
     obs = numeric_array(nm["observations"], observations)
     if obs.ndim == 1:
         obs = obs[:, None]
@@ -78,6 +63,79 @@ def assemble_rows(
         if nxt.shape != obs.shape:
             raise ValueError(f"{nm['next_observations']} has shape {nxt.shape} but "
                              f"{nm['observations']} has {obs.shape}")
+    return obs, act_raw, rew, nxt
+
+
+def _given_episodes(episode: Any, name: str, n: int
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Episode ids given per row: (the ids, their codes 0..k-1, the ids the table keeps)."""
+    ep = to_numpy(episode, name)
+    if ep.shape != (n,):
+        raise ValueError(f"{name} has shape {ep.shape} but there are {n} rows")
+    if pd.isna(pd.Series(ep, dtype=object)).any():
+        raise ValueError(f"{name} contains missing ids; give every row one")
+    if ep.dtype.kind == "f" and np.all(ep == np.round(ep)):
+        ep = ep.astype(np.int64)
+    ep_codes = pd.factorize(np.asarray(ep, dtype=object))[0].astype(np.int64)
+    return ep, ep_codes, ep.astype(np.int64) if ep.dtype.kind in "iu" else ep_codes
+
+
+def _episodes_from_rows(done: np.ndarray, env_codes: np.ndarray, obs: np.ndarray,
+                        nxt: np.ndarray | None) -> np.ndarray:
+    """Episode codes without ids: a new episode after a flagged row, where the environment
+    changes, and (with next observations) where a row does not continue the last one."""
+    n = obs.shape[0]
+    start = np.ones(n, dtype=bool)
+    start[1:] = done[:-1] | (env_codes[1:] != env_codes[:-1])
+    if nxt is not None:
+        start[1:] |= np.any(nxt[:-1] != obs[1:], axis=1)
+    return np.cumsum(start) - 1 if n else np.zeros(0, dtype=np.int64)
+
+
+def _check_flags_end_episodes(clash_at: np.ndarray, order: np.ndarray, term: np.ndarray,
+                              ep: np.ndarray, nm: Mapping[str, str]) -> None:
+    """ValueError where a terminated/truncated flag ends an episode that goes on."""
+    clash = np.flatnonzero(clash_at)
+    if clash.size:
+        row, after = int(order[clash[0]]), int(order[clash[0] + 1])
+        flag = nm["terminated"] if term[row] else nm["truncated"]
+        raise ValueError(
+            f"{flag} marks row {row} as the end of an episode, but {nm['episode']} "
+            f"{ep.tolist()[row]!r} continues at row {after}; fix the flags or the episode ids"
+        )
+
+
+def _successor_pairs(order: np.ndarray, same_next: np.ndarray, done_sorted: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Rows with a successor in their episode (not flagged) and that successor, by row."""
+    pos = np.flatnonzero(same_next & ~done_sorted)
+    src, dst = order[pos], order[pos + 1]
+    by_row = np.argsort(src, kind="stable")
+    return src[by_row], dst[by_row]
+
+
+def assemble_rows(
+    *,
+    observations: Any,
+    actions: Any,
+    rewards: Any,
+    next_observations: Any = None,
+    terminated: Any = None,
+    truncated: Any = None,
+    episode: Any = None,
+    environment: Any,
+    state_names: Sequence[str] | None = None,
+    action_names: Sequence[str] | None = None,
+    discrete_actions: bool | None = None,
+    n_actions: int | None = None,
+    names: Mapping[str, str] | None = None,
+) -> TransitionTable:
+    """Row-wise arrays to a TransitionTable (the engine of ``from_arrays``, ``from_d4rl``
+    and ``from_dataframe``); ``names`` maps each field to the argument name used in errors.
+    """
+    nm = {**_DEFAULT_NAMES, **(names or {})}
+    obs, act_raw, rew, nxt = _row_arrays(nm, observations, actions, rewards, next_observations)
+    n = obs.shape[0]
     term = flag_array(nm["terminated"], terminated, n)
     trunc = flag_array(nm["truncated"], truncated, n)
     env_rows = rows_environment(environment, n, nm["environment"])
@@ -86,24 +144,10 @@ def assemble_rows(
     done = term | trunc
     env_codes = np.zeros(n, dtype=np.int64) if env_rows is None \
         else pd.factorize(np.asarray(env_rows, dtype=object))[0].astype(np.int64)
-
     if episode is not None:
-        ep = to_numpy(episode, nm["episode"])
-        if ep.shape != (n,):
-            raise ValueError(f"{nm['episode']} has shape {ep.shape} but there are {n} rows")
-        if pd.isna(pd.Series(ep, dtype=object)).any():
-            raise ValueError(f"{nm['episode']} contains missing ids; give every row one")
-        if ep.dtype.kind == "f" and np.all(ep == np.round(ep)):
-            ep = ep.astype(np.int64)
-        ep_codes = pd.factorize(np.asarray(ep, dtype=object))[0].astype(np.int64)
-        ep_out = ep.astype(np.int64) if ep.dtype.kind in "iu" else ep_codes
+        ep, ep_codes, ep_out = _given_episodes(episode, nm["episode"], n)
     else:
-        start = np.ones(n, dtype=bool)
-        start[1:] = done[:-1] | (env_codes[1:] != env_codes[:-1])
-        if nxt is not None:
-            start[1:] |= np.any(nxt[:-1] != obs[1:], axis=1)
-        ep_codes = np.cumsum(start) - 1 if n else np.zeros(0, dtype=np.int64)
-        ep_out = ep_codes
+        ep_codes = ep_out = _episodes_from_rows(done, env_codes, obs, nxt)
 
     # Rows grouped by (environment, episode), chronological (row order) within a group.
     key = env_codes * (int(ep_codes.max()) + 1 if n else 1) + ep_codes
@@ -112,20 +156,9 @@ def assemble_rows(
     same_next[:-1] = key[order][1:] == key[order][:-1]
     done_sorted = done[order]
     if episode is not None:
-        clash = np.flatnonzero(done_sorted & same_next)
-        if clash.size:
-            row, after = int(order[clash[0]]), int(order[clash[0] + 1])
-            flag = nm["terminated"] if term[row] else nm["truncated"]
-            raise ValueError(
-                f"{flag} marks row {row} as the end of an episode, but {nm['episode']} "
-                f"{ep.tolist()[row]!r} continues at row {after}; fix the flags or the episode ids"
-            )
-
+        _check_flags_end_episodes(done_sorted & same_next, order, term, ep, nm)
     if nxt is None:
-        pos = np.flatnonzero(same_next & ~done_sorted)
-        src, dst = order[pos], order[pos + 1]
-        by_row = np.argsort(src, kind="stable")
-        src, dst = src[by_row], dst[by_row]
+        src, dst = _successor_pairs(order, same_next, done_sorted)
         counts = accounting(n, src.size, no_successor=n - src.size)
         return TransitionTable(
             obs[src], act[src], rew[src], obs[dst],

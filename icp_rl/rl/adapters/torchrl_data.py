@@ -94,6 +94,90 @@ def _batch_ndim(src: Any, reward: np.ndarray) -> int:
     return reward.ndim - 1 if reward.ndim >= 2 and reward.shape[-1] == 1 else reward.ndim
 
 
+def _torchrl_source(src: Any) -> tuple[Any, np.ndarray | None, bool]:
+    """(data, chronological row order or None, whether it is a buffer) of ``src``."""
+    if is_torchrl_buffer(src):
+        data, order = _storage_data(src)
+        return data, order, True
+    if is_torchrl_data(src):
+        return src, None, False
+    raise TypeError(
+        "tensordict_or_buffer must be a TensorDict (or mapping) with keys 'observation' "
+        "and ('next', 'observation'), or a TorchRL replay buffer, got "
+        f"{type(src).__name__}"
+    )
+
+
+class _Steps:
+    """The arrays of TorchRL data as per-copy time streams.
+
+    The batch dimensions are those of ``("next", "reward")``: ``[*parallel_copies, time]``
+    with time at ``time_dim`` (the first dimension of a buffer's storage). A stream is
+    ``(copies, time, features)``, or ``(copies, time)`` for one value per step.
+    """
+
+    def __init__(self, data: Any, order: np.ndarray | None, buffered: bool,
+                 time_dim: int | None) -> None:
+        self.data, self.order = data, order
+        reward = self.get(("next", "reward"), "reward")
+        nb = _batch_ndim(data, reward)
+        if nb < 1:
+            raise ValueError("tensordict_or_buffer has no batch dimension; it must hold a "
+                             "batch of steps")
+        t_axis = 0 if buffered else (nb - 1 if time_dim is None else time_dim)
+        if not -nb <= t_axis < nb:
+            raise ValueError(f"time_dim={time_dim} is out of range for {nb} batch "
+                             "dimension(s)")
+        self.reward, self.nb, self.t_axis = reward, nb, t_axis % nb
+        self.batch = reward.shape[:nb]
+
+    def get(self, key: Key, fallback: Key | None = None,
+            required: bool = True) -> np.ndarray | None:
+        """``data[key]`` (else ``data[fallback]``) as an array in row order; None if
+        missing and not ``required``."""
+        value = _lookup(self.data, key)
+        if value is MISSING and fallback is not None:
+            value = _lookup(self.data, fallback)
+        if value is MISSING:
+            if required:
+                raise ValueError(f"tensordict_or_buffer has no key {key!r}")
+            return None
+        arr = to_numpy(value, f"tensordict_or_buffer[{key!r}]")
+        return arr if self.order is None else arr[self.order]
+
+    def streams(self, arr: np.ndarray | None, key: Key, flat: bool) -> np.ndarray | None:
+        """(copies, time, features) or (copies, time) for flags."""
+        if arr is None:
+            return None
+        nb = self.nb
+        if arr.shape[:nb] != self.batch:
+            raise ValueError(f"tensordict_or_buffer[{key!r}] has batch shape {arr.shape[:nb]} "
+                             f"but ('next', 'reward') has {self.batch}")
+        arr = np.moveaxis(arr, self.t_axis, nb - 1)
+        arr = arr.reshape(-1, arr.shape[nb - 1], *arr.shape[nb:])
+        arr = rows2d(arr, 2)
+        if flat and arr.shape[2] != 1:
+            raise ValueError(f"tensordict_or_buffer[{key!r}] must hold one value per step, got "
+                             f"{arr.shape[2]}")
+        return arr[..., 0] if flat else arr
+
+    def stream(self, key: Key, fallback: Key | None = None, *, flat: bool = False,
+               required: bool = True) -> np.ndarray | None:
+        """The streams of ``data[key]`` (``fallback`` and ``required`` as in ``get``)."""
+        return self.streams(self.get(key, fallback, required=required), key, flat)
+
+
+def _done_flags(rew: np.ndarray, done: np.ndarray | None, term: np.ndarray | None,
+                trunc: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(done, terminated, truncated), each derived from the others where missing."""
+    zeros = np.zeros(rew.shape, dtype=bool)
+    done = zeros if done is None else done.astype(bool)
+    trunc = None if trunc is None else trunc.astype(bool)
+    term = done & ~(zeros if trunc is None else trunc) if term is None else term.astype(bool)
+    trunc = done & ~term if trunc is None else trunc
+    return done, term, trunc
+
+
 def from_torchrl(
     tensordict_or_buffer: Any,
     *,
@@ -155,70 +239,16 @@ def from_torchrl(
     ([False, False, True], 2, {'read': 3, 'kept': 3})
     """
     single_label(environment)
-    src = tensordict_or_buffer
-    if is_torchrl_buffer(src):
-        data, order = _storage_data(src)
-        buffered = True
-    elif is_torchrl_data(src):
-        data, order, buffered = src, None, False
-    else:
-        raise TypeError(
-            "tensordict_or_buffer must be a TensorDict (or mapping) with keys 'observation' "
-            "and ('next', 'observation'), or a TorchRL replay buffer, got "
-            f"{type(src).__name__}"
-        )
-
-    def get(key: Key, fallback: Key | None = None, required: bool = True) -> np.ndarray | None:
-        value = _lookup(data, key)
-        if value is MISSING and fallback is not None:
-            value = _lookup(data, fallback)
-        if value is MISSING:
-            if required:
-                raise ValueError(f"tensordict_or_buffer has no key {key!r}")
-            return None
-        arr = to_numpy(value, f"tensordict_or_buffer[{key!r}]")
-        return arr if order is None else arr[order]
-
-    reward = get(("next", "reward"), "reward")
-    nb = _batch_ndim(data, reward)
-    if nb < 1:
-        raise ValueError("tensordict_or_buffer has no batch dimension; it must hold a "
-                         "batch of steps")
-    t_axis = 0 if buffered else (nb - 1 if time_dim is None else time_dim)
-    if not -nb <= t_axis < nb:
-        raise ValueError(f"time_dim={time_dim} is out of range for {nb} batch dimension(s)")
-    t_axis %= nb
-    batch = reward.shape[:nb]
-
-    def streams(arr: np.ndarray | None, key: Key, flat: bool) -> np.ndarray | None:
-        """(copies, time, features) or (copies, time) for flags."""
-        if arr is None:
-            return None
-        if arr.shape[:nb] != batch:
-            raise ValueError(f"tensordict_or_buffer[{key!r}] has batch shape {arr.shape[:nb]} "
-                             f"but ('next', 'reward') has {batch}")
-        arr = np.moveaxis(arr, t_axis, nb - 1)
-        arr = arr.reshape(-1, arr.shape[nb - 1], *arr.shape[nb:])
-        arr = rows2d(arr, 2)
-        if flat and arr.shape[2] != 1:
-            raise ValueError(f"tensordict_or_buffer[{key!r}] must hold one value per step, got "
-                             f"{arr.shape[2]}")
-        return arr[..., 0] if flat else arr
-
-    obs = streams(get("observation"), "observation", False)
-    act = streams(get("action"), "action", False)
-    nxt = streams(get(("next", "observation")), ("next", "observation"), False)
-    rew = streams(reward, ("next", "reward"), True)
-    done = streams(get(("next", "done"), "done", required=False), ("next", "done"), True)
-    term = streams(get(("next", "terminated"), required=False), ("next", "terminated"), True)
-    trunc = streams(get(("next", "truncated"), required=False), ("next", "truncated"), True)
-    traj = streams(get(("collector", "traj_ids"), required=False), ("collector", "traj_ids"),
-                   True)
-    zeros = np.zeros(rew.shape, dtype=bool)
-    done = zeros if done is None else done.astype(bool)
-    trunc = None if trunc is None else trunc.astype(bool)
-    term = done & ~(zeros if trunc is None else trunc) if term is None else term.astype(bool)
-    trunc = done & ~term if trunc is None else trunc
+    steps = _Steps(*_torchrl_source(tensordict_or_buffer), time_dim)
+    obs = steps.stream("observation")
+    act = steps.stream("action")
+    nxt = steps.stream(("next", "observation"))
+    rew = steps.streams(steps.reward, ("next", "reward"), True)
+    done = steps.stream(("next", "done"), "done", flat=True, required=False)
+    term = steps.stream(("next", "terminated"), flat=True, required=False)
+    trunc = steps.stream(("next", "truncated"), flat=True, required=False)
+    traj = steps.stream(("collector", "traj_ids"), flat=True, required=False)
+    done, term, trunc = _done_flags(rew, done, term, trunc)
 
     chunks = Chunks()
     for e in range(obs.shape[0]):
@@ -230,7 +260,7 @@ def from_torchrl(
             ep = episodes_from_flags(ended)
             chunks.add(obs[e], act[e], rew[e], nxt[e], term[e], trunc[e], ep,
                        n_episodes=int(ep[-1]) + 1 if ep.size else 0)
-    n = int(np.prod(batch))
+    n = int(np.prod(steps.batch))
     names = {"observations": "observation", "actions": "action",
              "rewards": "('next', 'reward')", "next_observations": "('next', 'observation')"}
     names = {k: f"tensordict_or_buffer[{v}]" for k, v in names.items()}
