@@ -31,7 +31,7 @@ from ..rl.logged import TransitionMoments, table_moments
 from ..rl.transitions import TransitionTable
 from .causal_state import REWARD
 
-__all__: list[str] = []
+__all__ = ["SearchOptions"]
 
 
 @dataclass(frozen=True)
@@ -104,39 +104,73 @@ class _Design:
         return all(not m.comoment[column, column] > 0 for m in self.moments.per_environment)
 
 
+@dataclass(frozen=True)
+class SearchOptions:
+    """How the search of one target runs: everything but its level, which each call takes
+    explicitly (``alpha=``), so that no level travels hidden in the options.
+
+    ``method``: ``"icp"`` or ``"ias"`` (linear only); ``regressor``: None for linear ICP,
+    else the regressor of nonlinear ICP; ``n_folds``, ``seed``, ``tolerance``: of the
+    nonlinear cross-fits and prediction-gain tests (and of the nonlinear fallbacks)."""
+
+    method: str = "icp"
+    test: Any = "approximate"
+    max_set_size: int | None = None
+    progress: bool | None = None
+    preselection: str | None = None
+    max_preselected: int = 8
+    regressor: Any = None
+    n_folds: int = 2
+    seed: int = 0
+    tolerance: float = GAIN_TOLERANCE
+
+
+def _target_search(design: _Design, target: int, candidates: Sequence[int],
+                   covariates: Sequence[int], options: SearchOptions, *, alpha: float):
+    """The search of column ``target`` at level ``alpha``: linear (ICP or IAS) without a
+    regressor, else nonlinear ICP."""
+    if options.regressor is None:
+        return _linear_search(design, target, candidates, covariates, options, alpha=alpha)
+    return _nonlinear_search(design, target, candidates, covariates, options, alpha=alpha)
+
+
 def _linear_search(design: _Design, target: int, candidates: Sequence[int],
-                   covariates: Sequence[int], method: str = "icp", **icp_kw: Any):
-    """Linear ICP of column ``target`` on ``candidates`` with ``covariates`` in every fit,
-    or with ``method="ias"`` Invariant Ancestry Search on the same ICP p-values.
+                   covariates: Sequence[int], options: SearchOptions, *, alpha: float):
+    """Linear ICP of column ``target`` on ``candidates`` with ``covariates`` in every fit, at
+    level ``alpha``, or with ``options.method="ias"`` Invariant Ancestry Search at overall
+    level ``alpha`` on the same ICP p-values (IAS takes no preselection).
 
     The only place where linear MISA calls ICP: from the moments' sub-block, or (tests
     that need them) from the rows."""
     names = [design.names[c] for c in candidates]
-    if method == "ias" and design.Z is None:
-        icp_kw.pop("preselection", None)
-        icp_kw.pop("max_preselected", None)
-        alpha = icp_kw.pop("alpha")
+    o = options
+    if o.method == "ias" and design.Z is None:
         return ancestry_from_search(
             lambda **kw: icp_from_block(design.moments, design.labels, response=target,
                                         predictors=candidates, feature_names=names,
                                         covariates=covariates,
-                                        response_name=design.names[target], **icp_kw, **kw),
-            len(candidates), icp_kw.pop("max_set_size", None), alpha)
+                                        response_name=design.names[target], test=o.test,
+                                        progress=o.progress, **kw),
+            len(candidates), o.max_set_size, alpha)
     if design.Z is None:
         return icp_from_block(design.moments, design.labels, response=target,
                               predictors=candidates, feature_names=names,
                               covariates=covariates, response_name=design.names[target],
                               rows=design.rows if design.table is not None else None,
-                              **icp_kw)
+                              alpha=alpha, test=o.test, max_set_size=o.max_set_size,
+                              progress=o.progress, preselection=o.preselection,
+                              max_preselected=o.max_preselected)
     X = pd.DataFrame(design.Z[:, list(candidates)], columns=names)
     cov = design.Z[:, list(covariates)] if covariates else None
-    if method == "ias":
-        icp_kw.pop("preselection", None)
-        icp_kw.pop("max_preselected", None)
+    if o.method == "ias":
         return invariant_ancestry_search(X, design.Z[:, target], design.environment,
-                                         covariates=cov, family="gaussian", **icp_kw)
+                                         covariates=cov, family="gaussian", alpha=alpha,
+                                         test=o.test, max_set_size=o.max_set_size,
+                                         progress=o.progress)
     return icp(X, design.Z[:, target], design.environment, covariates=cov,
-               family="gaussian", **icp_kw)
+               family="gaussian", alpha=alpha, test=o.test, max_set_size=o.max_set_size,
+               progress=o.progress, preselection=o.preselection,
+               max_preselected=o.max_preselected)
 
 
 def _ancestor_support(result: Any) -> dict[int, float]:
@@ -147,14 +181,20 @@ def _ancestor_support(result: Any) -> dict[int, float]:
 
 
 def _nonlinear_search(design: _Design, target: int, candidates: Sequence[int],
-                      covariates: Sequence[int], **kw: Any):
-    """Nonlinear ICP of column ``target`` on ``candidates`` with ``covariates`` in every fit."""
+                      covariates: Sequence[int], options: SearchOptions, *, alpha: float):
+    """Nonlinear ICP of column ``target`` on ``candidates`` with ``covariates`` in every fit,
+    at level ``alpha``, with ``options.regressor``."""
     X = pd.DataFrame(design.Z[:, list(candidates)],
                      columns=[design.names[c] for c in candidates])
     cov = design.Z[:, list(covariates)] if covariates else None
-    if kw.get("test") == "target_prediction":
-        kw.pop("n_folds", None)   # that test holds out rows instead of cross-fitting
-    return nonlinear_icp(X, design.Z[:, target], design.environment, covariates=cov, **kw)
+    o = options
+    # the "target_prediction" test holds out rows instead of cross-fitting: no n_folds
+    folds = {} if o.test == "target_prediction" else {"n_folds": o.n_folds}
+    return nonlinear_icp(X, design.Z[:, target], design.environment, covariates=cov,
+                         alpha=alpha, test=o.test, regressor=o.regressor,
+                         max_set_size=o.max_set_size, progress=o.progress,
+                         preselection=o.preselection, max_preselected=o.max_preselected,
+                         seed=o.seed, tolerance=o.tolerance, **folds)
 
 
 def _significant_pvalues(design: _Design, target: int, candidates: Sequence[int],

@@ -1,118 +1,29 @@
 """Linear MISA (Zhang, Lyle et al. 2020, Algorithm 1): iterated ICP from the reward back
-through its causal ancestors, over environment-tagged transitions."""
+through its causal ancestors, over environment-tagged transitions.
+
+[`select_causal_state`][icp_rl.abstractions.linear_misa.select_causal_state] checks its
+arguments ([`MisaSettings`][icp_rl.abstractions.misa_settings.MisaSettings]), reads the data
+once and runs the search
+([`CausalStateSearch`][icp_rl.abstractions.misa_search.CausalStateSearch]).
+[`as_environment_table`][icp_rl.abstractions.linear_misa.as_environment_table],
+[`ModelRejectedError`][icp_rl.abstractions.linear_misa.ModelRejectedError] and
+[`default_nonlinear_regressor`][icp_rl.abstractions.linear_misa.default_nonlinear_regressor]
+live in ``environment_table``, ``misa_search`` and ``misa_settings`` and are importable from
+here too."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
 from typing import Any
 
-import numpy as np
+from ..causal.nonlinear_tests import GAIN_TOLERANCE
+from .causal_state import CausalStateResult
+from .environment_table import as_environment_table
+from .misa_data import check_misa_data, misa_data
+from .misa_search import CausalStateSearch, ModelRejectedError
+from .misa_settings import MisaSettings, default_nonlinear_regressor, per_test_level
 
-from ..causal._validation import check_alpha
-from ..causal.nonlinear_tests import (
-    GAIN_TOLERANCE,
-    check_int,
-    check_regressor,
-)
-from ..rl.transitions import TransitionTable
-from ._misa_design import (
-    _ancestor_support,
-    _check_nonlinear_budget,
-    _check_preselection,
-    _Design,
-    _forward_pvalues,
-    _linear_search,
-    _nonlinear_search,
-    _significant_pvalues,
-)
-from .causal_state import REWARD, CausalStateResult
-from .misa_data import accounting_of, labels_of, misa_data, n_transitions, needs_rows
-from .model_irrelevance import irrelevance_from_moments, irrelevance_from_table
-
-__all__ = ["select_causal_state", "as_environment_table", "ModelRejectedError"]
-
-ACTION_MODES = ("covariate", "candidate", "ignore")
-ON_REJECTED = ("significant", "keep_all", "skip", "raise")
-MODELS = ("linear", "nonlinear")
-METHODS = ("icp", "ias")
-
-
-def default_nonlinear_regressor(seed: int = 0):
-    """The regressor of ``model="nonlinear"``: ``RandomForestRegressor(n_estimators=30,
-    min_samples_leaf=5, n_jobs=1)``: untuned, deterministic given ``seed``, single-threaded
-    (see ``benchmarks/misa_real_envs.py`` for its cost). Extremely randomised trees are
-    faster but unsuitable: their random thresholds fit much better once a binary
-    environment column is added, which the prediction-gain test would read as a gain.
-
-    Examples
-    --------
-    >>> default_nonlinear_regressor().get_params()["n_estimators"]
-    30
-    """
-    from sklearn.ensemble import RandomForestRegressor
-
-    return RandomForestRegressor(n_estimators=30, min_samples_leaf=5, n_jobs=1,
-                                 random_state=seed)
-
-
-class ModelRejectedError(ValueError):
-    """Raised by ``select_causal_state(..., on_rejected="raise")`` for an unresolved target."""
-_D4RL_KEYS = {"observations", "actions", "rewards"}
-
-
-def _convert(source: Any, label: Any) -> TransitionTable:
-    if isinstance(source, TransitionTable):
-        return source if label is None else source.with_environment(label)
-    from ..rl.adapters import as_transition_table
-
-    return as_transition_table(source, environment=label)
-
-
-def as_environment_table(buffer: Any, environments: Any = None) -> TransitionTable:
-    """Turn any supported buffer layout into one environment-tagged TransitionTable.
-
-    ``buffer`` is a TransitionTable; a mapping ``{environment label: source}``; a sequence
-    of sources (labelled 0, 1, ...); or one source with ``environments`` giving one label
-    per transition. A source is anything
-    [`icp_rl.rl.adapters.as_transition_table`][icp_rl.rl.adapters.dispatch.as_transition_table]
-    accepts (D4RL-style mappings, Stable-Baselines3, Minari, TorchRL, Tianshou, ...).
-    """
-    if isinstance(buffer, TransitionTable) or (
-            isinstance(buffer, Mapping) and _D4RL_KEYS <= set(map(str, buffer))) or not (
-            isinstance(buffer, (Mapping, Sequence)) and not isinstance(buffer, (str, bytes))):
-        if environments is None:
-            if isinstance(buffer, TransitionTable):
-                return buffer
-            raise TypeError(
-                "a single buffer needs environments= (one label per transition); or pass "
-                "{label: buffer} or a list of buffers, one per environment")
-        table = _convert(buffer, None if isinstance(buffer, TransitionTable) else "_")
-        labels = np.asarray(environments)
-        if labels.ndim == 0:
-            return table.with_environment(labels.item())
-        if labels.shape != (len(table),):
-            raise ValueError(
-                f"environments has {labels.size} labels but the buffer holds {len(table)} "
-                "transitions; pass one label per transition")
-        return table.with_environment(labels)
-    if environments is not None:
-        raise TypeError("environments= is only for a single buffer; a mapping or sequence "
-                        "already says which environment each buffer comes from")
-    items = list(buffer.items()) if isinstance(buffer, Mapping) else list(enumerate(buffer))
-    if not items:
-        raise ValueError("buffer is empty; pass at least two environments' transitions")
-    return TransitionTable.concatenate([_convert(src, label) for label, src in items])
-
-
-def _check_names(table: TransitionTable, actions: str) -> None:
-    clash = [n for n in table.state_names if n == REWARD]
-    if actions == "candidate":
-        clash += [n for n in table.action_names if n == REWARD]
-    if clash:
-        raise ValueError(
-            f"buffer has a state or action variable named {REWARD!r}, the name of the reward "
-            "node in the graph and in per_target; rename it (e.g. TransitionTable(..., "
-            "state_names=...) or the obs_ column)")
+__all__ = ["select_causal_state", "as_environment_table", "ModelRejectedError",
+           "default_nonlinear_regressor"]
 
 
 def select_causal_state(
@@ -335,249 +246,13 @@ def select_causal_state(
     >>> result.complete, result.model_irrelevance.rejected
     (False, False)
     """
-    alpha = check_alpha(alpha)
-    if actions not in ACTION_MODES:
-        raise ValueError(f"actions must be one of {list(ACTION_MODES)}, got {actions!r}")
-    if on_rejected not in ON_REJECTED:
-        raise ValueError(f"on_rejected must be one of {list(ON_REJECTED)}, got "
-                         f"{on_rejected!r}")
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {list(METHODS)}, got {method!r}")
-    seed = check_int(seed, "seed", 0)
-    n_folds = check_int(n_folds, "n_folds", 2)
-    if isinstance(model, str):
-        if model not in MODELS:
-            raise ValueError(f"model must be one of {list(MODELS)} or a scikit-learn "
-                             f"regressor, got {model!r}")
-        regressor = None if model == "linear" else default_nonlinear_regressor(seed)
-        model_name = model
-    else:
-        regressor = check_regressor(model, seed)
-        model_name = repr(model)
-    if method == "ias" and regressor is not None:
-        raise ValueError("method='ias' needs model='linear' (Invariant Ancestry Search "
-                         "runs on the linear ICP tests)")
-    if method == "ias" and preselection is not None:
-        raise ValueError("preselection is not available with method='ias' (the Bonferroni "
-                         "level counts the sets searched); pass max_set_size instead")
-    _check_preselection(preselection, regressor is not None)
-    if test is None:
-        test = "approximate" if regressor is None else "prediction_gain"
-    rows = regressor is not None or needs_rows(test, preselection)
-    data = misa_data(buffer, environments, every, rows, as_environment_table)
-    labels = labels_of(data)
-    if len(labels) < 2:
-        raise ValueError(
-            f"the buffer holds {len(labels)} environment(s); ICP needs transitions from at "
-            "least 2 environments")
-    _check_names(data, actions)
-    d, k = data.state_dim, data.action_dim
-    if d == 0:
-        raise ValueError("the transitions have no state variables (observations of shape "
-                         f"({n_transitions(data)}, 0)); linear MISA selects among state "
-                         "variables, so pass observations with at least one column")
-    names = data.state_names
-    # One share of alpha for each possible target: the reward and every state variable
-    # (the paper's alpha / state_dim misses one; kept as bonferroni="paper" for ICP).
-    if bonferroni not in ("calls", "paper"):
-        raise ValueError(f"bonferroni must be 'calls' or 'paper', got {bonferroni!r}")
-    paper = bonferroni == "paper" and method == "icp"
-    alpha_per_test = alpha / d if paper else alpha / (d + 1)
-    design = _Design.from_data(data)
-    actions_cols = list(range(d, d + k))
-    candidates = list(range(d)) + (actions_cols if actions == "candidate" else [])
-    covariates = actions_cols if actions == "covariate" else []
-    env_functions = [c for c in candidates if design.constant_within_environments(c)]
-    candidates = [c for c in candidates if c not in env_functions]
-    import networkx as nx
-
-    graph = nx.DiGraph()
-    graph.add_node(REWARD, kind="reward", selected=False)
-    for j, name in enumerate(names):
-        graph.add_node(name, kind="state", selected=False, index=j)
-    if actions == "candidate":
-        for name in data.action_names:
-            graph.add_node(name, kind="action", selected=False)
-    notes: list[str] = []
-    for c in env_functions:
-        graph.nodes[design.names[c]]["excluded"] = "constant within every environment"
-        notes.append(f"{design.names[c]} is constant within every environment (a function of "
-                     "the environment): left out of every search")
-    if not candidates:
-        raise ValueError("every state variable is constant within every environment; there "
-                         "is nothing to search over")
-    if regressor is not None:
-        _check_nonlinear_budget(len(candidates), max_set_size, preselection, max_preselected)
-    selected: set[int] = set()
-    visited: set[str] = set()
-    per_target: dict[str, Any] = {}
-    unresolved: dict[str, str] = {}
-    fallback_pvalues: dict[str, dict[str, float]] = {}
-    stack: list[str] = [REWARD]
-
-    def add_parents(target: str, parents: Sequence[int], pvalue_of: Mapping[int, float],
-                    source: str, result: Any = None) -> None:
-        for i in parents:
-            parent = design.names[candidates[i]]
-            ci = None
-            if source == "icp" and getattr(result, "conf_int", None) is not None:
-                ci = tuple(map(float, result.conf_int[i]))
-            if not graph.has_edge(parent, target):
-                graph.add_edge(parent, target, pvalue=pvalue_of[i], conf_int=ci,
-                               source=source)
-            j = candidates[i]
-            if j < d and j not in selected:
-                selected.add(j)
-                stack.append(parent)
-
-    def fall_back(target: str, column: int, reason: str) -> None:
-        label = "the reward" if target == REWARD else f"next {target}"
-        if on_rejected == "raise":
-            raise ModelRejectedError(
-                f"{reason} for {label}; its parents are unknown (pass "
-                "on_rejected='significant' or 'keep_all' to fall back)")
-        parents: list[int] = []
-        pvalue_of: dict[int, float] = {}
-        if on_rejected == "significant":
-            pv = _significant_pvalues(design, column, candidates, covariates, regressor,
-                                      n_folds, seed, tolerance)
-            fallback_pvalues[target] = {design.names[c]: float(p)
-                                        for c, p in zip(candidates, pv)}
-            level = alpha_per_test / len(candidates)
-            parents = [i for i, p in enumerate(pv) if p <= level]
-            pvalue_of = {i: float(pv[i]) for i in parents}
-        elif on_rejected == "keep_all":
-            parents = [i for i, c in enumerate(candidates) if c < d]
-            pvalue_of = {i: float("nan") for i in parents}
-        took = ", ".join(design.names[candidates[i]] for i in parents) or "nothing"
-        unresolved[target] = f"{reason}; on_rejected={on_rejected!r} took {took}"
-        graph.nodes[target]["unresolved"] = True
-        add_parents(target, parents, pvalue_of, on_rejected)
-
-    def column_of(target: str) -> int:
-        return design.reward if target == REWARD else design.next_state(names.index(target))
-
-    state_candidates = [c for c in candidates if c < d]
-    forward_level = alpha_per_test / max(1, len(state_candidates)) ** 2
-    forward_steps: dict[str, int] = {}
-
-    def step_forward(targets: Sequence[str]) -> None:
-        # One step per target the check still flags: the excluded candidate that the
-        # check's own test finds most predictive beyond the selected state (and actions).
-        for target in targets:
-            pool = [c for c in state_candidates if c not in selected]
-            if not pool:
-                return
-            kept = sorted(selected) + (actions_cols if actions != "ignore" else [])
-            pv = _forward_pvalues(design, column_of(target), kept, pool, regressor,
-                                  n_folds, seed, tolerance)
-            step = forward_steps[target] = forward_steps.get(target, 0) + 1
-            fallback_pvalues[f"{target} [forward {step}]"] = {
-                design.names[c]: float(p) for c, p in zip(pool, pv)}
-            best = int(np.argmin(pv))
-            if pv[best] > forward_level:
-                unresolved[target] += (f"; forward step {step}: no excluded variable "
-                                       f"significant (smallest p = {pv[best]:.3g} > "
-                                       f"{forward_level:.3g})")
-                continue
-            unresolved[target] += (f"; forward step {step} (the check's test given the "
-                                   f"selected state) took {design.names[pool[best]]} "
-                                   f"(p = {pv[best]:.3g})")
-            i = candidates.index(pool[best])
-            add_parents(target, [i], {i: float(pv[best])}, "forward")
-
-    irrelevance = None
-    while True:
-        while stack:
-            target = stack.pop()
-            if target in visited:
-                continue
-            visited.add(target)
-            column = column_of(target)
-            if design.is_constant(column):
-                notes.append(f"{target} is constant in the data: it has no parents to find")
-                continue
-            if regressor is None:
-                result = _linear_search(design, column, candidates, covariates, method,
-                                        alpha=alpha_per_test, test=test,
-                                        max_set_size=max_set_size, progress=progress,
-                                        preselection=preselection,
-                                        max_preselected=max_preselected)
-            else:
-                result = _nonlinear_search(design, column, candidates, covariates,
-                                           alpha=alpha_per_test, test=test,
-                                           regressor=regressor, max_set_size=max_set_size,
-                                           progress=progress, preselection=preselection,
-                                           max_preselected=max_preselected,
-                                           n_folds=n_folds, seed=seed, tolerance=tolerance)
-            per_target[target] = result
-            if method == "ias":
-                if result.empty_set_rejected and not result.minimal_invariant_sets:
-                    fall_back(target, column, "no invariant set (IAS)")
-                else:
-                    add_parents(target, sorted(result.ancestors), _ancestor_support(result),
-                                "ias", result)
-                continue
-            parents = sorted(result.causal_set)
-            if result.model_rejected:
-                fall_back(target, column, "invariant model rejected")
-            elif not parents and result.set_pvalues.get(frozenset(), 1.0) <= alpha_per_test:
-                fall_back(target, column,
-                          "not identified (empty estimate, but the empty set is rejected)")
-            else:
-                add_parents(target, parents, {j: float(result.pvalues[j]) for j in parents},
-                            "icp", result)
-        if not check:
-            break
-        state_indices = tuple(sorted(selected))
-        mode = "ignore" if actions == "ignore" else "covariate"
-        if regressor is None:  # from the moments' sub-blocks
-            irrelevance = irrelevance_from_moments(
-                design.moments, names, k, state_indices, alpha, mode, design.n)
-        else:
-            irrelevance = irrelevance_from_table(
-                data, state_indices, alpha, mode, regressor, n_folds=n_folds, seed=seed,
-                tolerance=tolerance)
-        if not irrelevance.rejected:
-            break
-        # Targets that the selected state fails to predict (at the check's Bonferroni level)
-        # are known gaps: unresolved, with the fallback's parents; then search on.
-        level = alpha / len(irrelevance.pvalues)
-        flagged = [t for t, p in irrelevance.pvalues.items() if p <= level]
-        flagged = [REWARD if t == REWARD else t[len("next "):] for t in flagged]
-        before = set(selected)
-        for target in [t for t in flagged if t not in unresolved]:
-            fall_back(target, column_of(target), "the model-irrelevance check finds that "
-                      "excluded variables predict it beyond the selected state")
-        if selected == before and on_rejected == "significant":
-            step_forward(flagged)   # the leave-one-out fallback added nothing new
-        if selected == before:
-            break
-    for j in selected:
-        graph.nodes[names[j]]["selected"] = True
-    state_indices = tuple(sorted(selected))
-    if irrelevance is not None and irrelevance.rejected:
-        notes.append("the model-irrelevance check rejects the selected state: excluded "
-                     "variables still predict the reward or the next state (missed "
-                     "ancestors, or a nonlinear or non-invariant mechanism)")
-    return CausalStateResult(
-        state_indices=state_indices,
-        state_names=tuple(names[j] for j in state_indices),
-        graph=graph,
-        per_target=per_target,
-        alpha=alpha,
-        alpha_per_test=alpha_per_test,
-        all_state_names=names,
-        action_names=data.action_names,
-        actions=actions,
-        environments=labels,
-        n_transitions=n_transitions(data),
-        accounting=accounting_of(data),
-        notes=tuple(notes),
-        unresolved=unresolved,
-        on_rejected=on_rejected,
-        fallback_pvalues=fallback_pvalues,
-        model_irrelevance=irrelevance,
-        model=model_name,
-        method=method,
-    )
+    settings = MisaSettings.from_arguments(
+        alpha, max_set_size=max_set_size, test=test, actions=actions,
+        on_rejected=on_rejected, model=model, method=method, check=check, progress=progress,
+        preselection=preselection, max_preselected=max_preselected, tolerance=tolerance,
+        n_folds=n_folds, seed=seed)
+    data = misa_data(buffer, environments, every, settings.needs_rows, as_environment_table)
+    check_misa_data(data, settings.actions)
+    alpha_per_test = per_test_level(settings.alpha, data.state_dim, bonferroni,
+                                    settings.method)
+    return CausalStateSearch(data, settings, alpha_per_test).run()

@@ -17,8 +17,9 @@ import pandas as pd
 from ..causal.glm_icp.invariance_tests import resolve_test
 from ..rl.logged import TransitionMoments, is_streamed_source, table_moments, transition_moments
 from ..rl.transitions import TransitionTable
+from .causal_state import REWARD
 
-__all__ = ["MisaData", "misa_data", "needs_rows"]
+__all__ = ["MisaData", "check_misa_data", "misa_data", "needs_rows"]
 
 MisaData = TransitionMoments | TransitionTable
 
@@ -86,6 +87,29 @@ def _episode_sources(buffer: Any) -> list[tuple[Any, Any]] | None:
         return hasattr(src, "iterate_episodes")
 
     return items if items and all(episodic(src) for _, src in items) else None
+
+
+def check_misa_data(data: MisaData, actions: str) -> None:
+    """Refuse data linear MISA cannot search: fewer than two environments, a state (or,
+    with ``actions="candidate"``, action) variable named like the reward node, or no
+    state variables."""
+    labels = labels_of(data)
+    if len(labels) < 2:
+        raise ValueError(
+            f"the buffer holds {len(labels)} environment(s); ICP needs transitions from at "
+            "least 2 environments")
+    clash = [n for n in data.state_names if n == REWARD]
+    if actions == "candidate":
+        clash += [n for n in data.action_names if n == REWARD]
+    if clash:
+        raise ValueError(
+            f"buffer has a state or action variable named {REWARD!r}, the name of the reward "
+            "node in the graph and in per_target; rename it (e.g. TransitionTable(..., "
+            "state_names=...) or the obs_ column)")
+    if data.state_dim == 0:
+        raise ValueError("the transitions have no state variables (observations of shape "
+                         f"({n_transitions(data)}, 0)); linear MISA selects among state "
+                         "variables, so pass observations with at least one column")
 
 
 def labels_of(data: MisaData) -> tuple:

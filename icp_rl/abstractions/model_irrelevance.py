@@ -29,6 +29,8 @@ from ..causal.nonlinear_tests import (
 )
 from ..causal.regression_tests import FTestResult, nested_f_test_from_moments
 from ..rl.transitions import TransitionTable
+from .environment_table import as_environment_table
+from .misa_settings import default_nonlinear_regressor
 
 __all__ = ["ModelIrrelevanceResult", "model_irrelevance_test"]
 
@@ -254,8 +256,6 @@ def model_irrelevance_test(buffer: Any, state_indices: Sequence[Any], *,
     >>> icp_rl.model_irrelevance_test(tables, [0, 1]).rejected     # x2' needs x3 too
     True
     """
-    from .linear_misa import as_environment_table
-
     alpha = check_alpha(alpha)
     if actions not in ACTION_MODES:
         raise ValueError(f"actions must be one of {list(ACTION_MODES)}, got {actions!r}")
@@ -270,8 +270,6 @@ def model_irrelevance_test(buffer: Any, state_indices: Sequence[Any], *,
             raise ValueError(f"model must be 'linear', 'nonlinear' or a scikit-learn "
                              f"regressor, got {model!r}")
         if model == "nonlinear":
-            from .linear_misa import default_nonlinear_regressor
-
             regressor = default_nonlinear_regressor(seed)
     else:
         regressor = check_regressor(model, seed)
