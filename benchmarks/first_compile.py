@@ -44,7 +44,7 @@ y = X[:, 0] - 0.5 * X[:, 1] + rng.normal(size=3 * rows)
 t1 = time.perf_counter()
 result = icp_rl.icp(X, y, env, alpha=0.05, progress=False)
 t_search = time.perf_counter() - t1
-from icp_rl.causal.glm_icp import _kernels
+from icp_rl.causal import _kernels
 print(json.dumps({"import_s": t_import, "search_s": t_search,
                   "total_s": time.perf_counter() - t0, "compiled": _kernels.active(),
                   "n_accepted": len(result.accepted_sets),

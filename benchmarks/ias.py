@@ -54,9 +54,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _results import machine_line, write_section  # noqa: E402
 
 import icp_rl  # noqa: E402
-from icp_rl.causal._subsets import SetPValues, combination_chunks  # noqa: E402
-from icp_rl.causal.ancestry import minimal_accepted_sets  # noqa: E402
 from icp_rl.causal.scm import random_environments, random_scm  # noqa: E402
+from icp_rl.causal.search.minimal import minimal_accepted_sets  # noqa: E402
+from icp_rl.causal.search.sets import SetPValues, combination_chunks  # noqa: E402
 
 DEGREE = 2.0
 KINDS = ("shift", "do")

@@ -168,7 +168,7 @@ def bench_compare(args, sizes):
     icp_res = cic = None
     if not args.no_icp_rl:
         icp = import_icp_rl().icp
-        from icp_rl.causal.glm_icp import _kernels
+        from icp_rl.causal import _kernels
 
         call = lambda: icp(prob.X, prob.y, prob.environments, alpha=args.alpha,  # noqa: E731
                            progress=False)
@@ -361,7 +361,7 @@ def bench_engine(args, sizes):
     """numpy engine vs compiled kernels vs the batched-Cholesky floor, same run."""
     ps, K, n = sizes
     icp_rl = import_icp_rl()
-    from icp_rl.causal.glm_icp import _kernels
+    from icp_rl.causal import _kernels
 
     rows = []
     for p in ps:

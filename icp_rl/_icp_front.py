@@ -1,8 +1,10 @@
-"""``icp_rl.icp``: [`icp_rl.causal.icp`][icp_rl.causal.glm_icp.front.icp] on arrays, plus tables
+"""``icp_rl.icp``: [`icp_rl.causal.icp`][icp_rl.causal.icp] on arrays, plus tables
 named by column.
 
-A Parquet file / directory / glob, a ``pyarrow.dataset.Dataset``, a Dask DataFrame or a
-pandas DataFrame with ``target=`` and ``environment=`` column names is reduced in one
+A Parquet file / directory / glob (Hive ``key=value`` directories included), a
+``pyarrow.dataset.Dataset``, a Dask DataFrame, a pandas DataFrame or a mapping
+``{environment label: one of these}`` with ``target=`` and ``environment=`` column names
+is opened by [`icp_rl.io.open_source`][icp_rl.io.kinds.open_source], reduced in one
 streamed pass to per-environment moments and tested from those; Dask arrays ``X, y``
 with an environment array likewise (per block, merged by a tree reduction).
 """
@@ -13,15 +15,17 @@ import dataclasses
 from collections.abc import Sequence
 from typing import Any
 
-from .causal.glm_icp import icp as _rows_icp
-from .causal.result import ICPResult
+from .causal.front import icp as _rows_icp
+from .causal.results.icp import ICPResult
 from .io.dask_moments import is_dask_collection
-from .io.parquet import is_parquet_source
+from .io.kinds import open_source, recognise
 
 __all__ = ["icp", "icp_table"]
 
 _MOMENT_OPTIONS = ("alpha", "test", "max_set_size", "gof", "stop_if_empty", "progress",
                    "candidates", "preselection", "max_preselected")
+#: Kinds that take the table path of ``icp`` even without ``target=`` (which they need).
+_TABLE_KINDS = ("parquet", "dataset", "dask")
 
 
 def icp_table(source: Any, *, target: str, environment: str,
@@ -32,11 +36,17 @@ def icp_table(source: Any, *, target: str, environment: str,
 
     Parameters
     ----------
-    source : DataFrame, Parquet path / directory / glob, pyarrow Dataset or Dask DataFrame
+    source : DataFrame, Parquet path / directory / glob, pyarrow Dataset, Dask DataFrame
+        Or a mapping ``{environment label: one of these}``: anything
+        [`icp_rl.io.open_source`][icp_rl.io.kinds.open_source] opens. Hive partition
+        columns (``env=g8/part.parquet``, a Dataset opened with ``partitioning="hive"``)
+        are columns; a mapping's keys are the environment column.
     target, environment : str
-        The response column and the column of environment labels.
+        The response column and the column of environment labels (of a mapping: the name
+        its keys take).
     predictors : sequence of str, optional
-        Default: every other column (all must then be numeric).
+        Default: every other column (all must then be numeric) but partition columns,
+        which are used only when named.
     covariates : sequence of str, optional
         Columns in every regression, never selected.
     batch_rows : int, optional
@@ -44,12 +54,12 @@ def icp_table(source: Any, *, target: str, environment: str,
     family : {"auto", "gaussian"}
         Table sources are fitted by the linear model (binary targets need the rows: load
         them and call
-        [`icp_rl.causal.classification_icp`][icp_rl.causal.glm_icp.logistic.classification_icp]).
+        [`icp_rl.causal.classification_icp`][icp_rl.causal.classification_icp]).
     **options
         ``alpha``, ``test`` ("approximate" or "exact"), ``max_set_size``, ``gof``,
         ``stop_if_empty``, ``progress``, ``candidates``, ``preselection`` ("lasso" or
         "boosting"), ``max_preselected``, as in
-        [`icp_rl.causal.icp`][icp_rl.causal.glm_icp.front.icp].
+        [`icp_rl.causal.icp`][icp_rl.causal.icp].
 
     Examples
     --------
@@ -64,8 +74,7 @@ def icp_table(source: Any, *, target: str, environment: str,
     >>> icp_rl.icp(df, target="y", environment="env").causal_names
     ('x1',)
     """
-    from .causal.glm_icp.block import icp_from_block
-    from .io.sources import column_names, describe_source, open_source, source_moments
+    from .causal.engines.block import icp_from_block
 
     unknown = sorted(set(options) - set(_MOMENT_OPTIONS))
     if unknown:
@@ -78,26 +87,11 @@ def icp_table(source: Any, *, target: str, environment: str,
     if not isinstance(target, str) or not isinstance(environment, str):
         raise TypeError("target= and environment= must be column names (str) for a table "
                         "source")
-    src = open_source(source)
-    where = describe_source(src)
-    names = list(column_names(src))
-    for arg, col in (("target", target), ("environment", environment)):
-        if col not in names:
-            raise ValueError(f"{where} has no {arg} column {col!r}; its columns are "
-                             f"{names[:30]}")
-    covariates = list(covariates or [])
-    if predictors is None:
-        predictors = [c for c in names if c not in (target, environment, *covariates)]
-    predictors = list(predictors)
-    for arg, cols in (("predictors", predictors), ("covariates", covariates)):
-        missing = [c for c in cols if c not in names]
-        if missing:
-            raise ValueError(f"{where} has no {arg} column(s) {missing}; its columns are "
-                             f"{names[:30]}")
-    if not predictors:
-        raise ValueError("no predictor columns: pass predictors=[...]")
-    stats = source_moments(src, predictors + covariates + [target], environment,
-                           batch_rows=batch_rows)
+    src = open_source(source, environment=environment)
+    predictors, covariates = _table_columns(src, target, environment, predictors, covariates)
+    stats = src.moments(predictors + covariates + [target], environment=environment,
+                        batch_rows=batch_rows)
+    where = src.describe()
     p, c = len(predictors), len(covariates)
     result = icp_from_block(stats.moments, stats.labels, response=p + c,
                             predictors=range(p), feature_names=predictors,
@@ -106,11 +100,37 @@ def icp_table(source: Any, *, target: str, environment: str,
     return dataclasses.replace(result, notes=result.notes + (f"read from {where}: {read}",))
 
 
+def _table_columns(src: Any, target: str, environment: str,
+                   predictors: Sequence[str] | None, covariates: Sequence[str] | None
+                   ) -> tuple[list[str], list[str]]:
+    """The predictor and covariate columns, checked against the source's columns."""
+    where = src.describe()
+    names = list(src.column_names)
+    for arg, col in (("target", target), ("environment", environment)):
+        if col not in names:
+            raise ValueError(f"{where} has no {arg} column {col!r}; its columns are "
+                             f"{names[:30]}")
+    covariates = list(covariates or [])
+    if predictors is None:
+        predictors = [c for c in names if c not in (target, environment, *covariates)
+                      and c not in src.partition_columns]
+    predictors = list(predictors)
+    for arg, cols in (("predictors", predictors), ("covariates", covariates)):
+        missing = [c for c in cols if c not in names]
+        if missing:
+            raise ValueError(f"{where} has no {arg} column(s) {missing}; its columns are "
+                             f"{names[:30]}")
+    if not predictors:
+        raise ValueError("no predictor columns: pass predictors=[...]")
+    return predictors, covariates
+
+
 def icp(X: Any = None, y: Any = None, environments: Any = None, *,
         target: str | None = None, environment: str | None = None, **kwargs: Any
         ) -> ICPResult:
-    if target is not None or environment is not None or is_parquet_source(X) or (
-            is_dask_collection(X) and hasattr(X, "columns")):
+    kind = recognise(X, nested=False)
+    if target is not None or environment is not None or (
+            kind is not None and kind.name in _TABLE_KINDS):
         if y is not None or environments is not None:
             raise TypeError("a table source takes column names: icp(source, target='y', "
                             "environment='env'), not y or environments arrays")
@@ -118,7 +138,7 @@ def icp(X: Any = None, y: Any = None, environments: Any = None, *,
             raise TypeError("a table source needs target= and environment= column names")
         return icp_table(X, target=target, environment=environment, **kwargs)
     if is_dask_collection(X) or is_dask_collection(y):
-        from .causal.glm_icp.block import icp_from_block
+        from .causal.engines.block import icp_from_block
         from .io.dask_moments import dask_array_moments
 
         names = kwargs.pop("feature_names", None)
@@ -137,12 +157,13 @@ icp.__doc__ = (
     "Invariant causal prediction of ``y`` from the columns of ``X`` - or of a table's "
     "``target`` column.\n\n"
     "    ``icp_rl.icp(X, y, environments, ...)`` is\n"
-    "    [`icp_rl.causal.icp`][icp_rl.causal.glm_icp.front.icp] (documented below). In "
+    "    [`icp_rl.causal.icp`][icp_rl.causal.icp] (documented below). In "
     "addition,\n"
     "    ``icp_rl.icp(source, target='y', environment='env', predictors=None, "
     "covariates=None,\n    batch_rows=None, ...)`` accepts a Parquet file, "
-    "directory or glob, a ``pyarrow.dataset.Dataset``,\n    a Dask DataFrame "
-    "or a pandas DataFrame, read in one streamed pass (see\n"
+    "directory or glob, a ``pyarrow.dataset.Dataset``,\n    a Dask DataFrame, "
+    "a pandas DataFrame or a mapping ``{environment label: one of these}``,\n    read in "
+    "one streamed pass (see\n"
     "    [`icp_table`][icp_rl._icp_front.icp_table]), and "
     "``icp_rl.icp(dask_X, dask_y, environments)``\n    takes Dask arrays chunked along the "
     "rows.\n" + (_rows_icp.__doc__ or "").split("\n", 1)[1])

@@ -20,9 +20,9 @@ from icp_rl.causal import (
     invariant_ancestry_search,
     invariant_ancestry_search_from_moments,
 )
-from icp_rl.causal._subsets import SetPValues, combination_chunks
-from icp_rl.causal.ancestry import minimal_accepted_sets
 from icp_rl.causal.scm import random_environments, random_scm
+from icp_rl.causal.search.minimal import minimal_accepted_sets
+from icp_rl.causal.search.sets import SetPValues, combination_chunks
 from icp_rl.testing import multi_environment_data, scms
 
 PROPERTY_SETTINGS = settings(max_examples=30, deadline=None,

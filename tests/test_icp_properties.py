@@ -105,7 +105,7 @@ def test_screening_never_changes_pvalues(data):
     """The fast path (screened tails) equals the exhaustive evaluation of all 2K tails, on
     the numpy engine (bitwise; the compiled screening sums the rest moments in another
     order: tests/test_kernels.py compares it at 1e-9)."""
-    from icp_rl.causal.glm_icp import _kernels
+    from icp_rl.causal import _kernels
 
     disabled = _kernels._DISABLED
     _kernels._DISABLED = True  # a function-scoped monkeypatch does not suit @given
@@ -116,10 +116,10 @@ def test_screening_never_changes_pvalues(data):
 
 
 def _screened_equals_exhaustive(data):
-    from icp_rl.causal._subsets import combination_chunks
-    from icp_rl.causal.glm_icp._engine import LinearEngine
-    from icp_rl.causal.glm_icp.invariance_tests import approximate_pvalues
+    from icp_rl.causal.engines._gram import LinearEngine
+    from icp_rl.causal.invariance.linear import approximate_pvalues
     from icp_rl.causal.moments import EnvironmentMoments
+    from icp_rl.causal.search.sets import combination_chunks
 
     codes = pd.factorize(pd.Series(data.environments))[0]
     K = codes.max() + 1
@@ -139,9 +139,9 @@ def test_screening_on_large_environments(monkeypatch):
     """Large n (df far above the screening threshold) and strongly non-invariant sets."""
     import functools
 
-    import icp_rl.causal.glm_icp.linear as icp_module
-    from icp_rl.causal.glm_icp import _kernels
-    from icp_rl.causal.glm_icp.invariance_tests import approximate_pvalues
+    import icp_rl.causal.engines.linear as icp_module
+    from icp_rl.causal import _kernels
+    from icp_rl.causal.invariance.linear import approximate_pvalues
     from icp_rl.causal.scm import random_environments, random_scm
 
     monkeypatch.setattr(_kernels, "_DISABLED", True)  # bitwise: the numpy engine (see above)
@@ -163,7 +163,7 @@ def test_screening_on_large_environments(monkeypatch):
 def test_combination_chunks_enumerate_every_set_once_in_order(monkeypatch, array_level_max):
     import itertools
 
-    from icp_rl.causal import _subsets
+    from icp_rl.causal.search import sets as _subsets
 
     monkeypatch.setattr(_subsets, "_ARRAY_LEVEL_MAX", array_level_max)
     for p in (1, 5, 9):
@@ -176,7 +176,7 @@ def test_combination_chunks_enumerate_every_set_once_in_order(monkeypatch, array
 
 @pytest.mark.parametrize("p", [1, 6, 63, 70])  # bit masks up to 63 columns, a matrix above
 def test_max_excluding_is_the_largest_pvalue_of_the_sets_without_each_variable(p):
-    from icp_rl.causal._subsets import SetPValues
+    from icp_rl.causal.search.sets import SetPValues
 
     rng = np.random.default_rng(p)
     idx = [np.zeros((1, 0), dtype=np.int8)]  # the empty set, then random sets of sizes 1-3

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 import icp_rl
+from icp_rl.causal import _kernels
 from icp_rl.causal._linalg import ALIAS_TOLERANCE, inverse_diagonal
-from icp_rl.causal._subsets import combination_chunks
-from icp_rl.causal.glm_icp import _kernels
-from icp_rl.causal.glm_icp._engine import LinearEngine, pad_sets
+from icp_rl.causal.engines._gram import LinearEngine, pad_sets
 from icp_rl.causal.moments import EnvironmentMoments
+from icp_rl.causal.search.sets import combination_chunks
 
 pytestmark = pytest.mark.skipif(not _kernels.available(), reason="numba not installed")
 
@@ -53,7 +53,7 @@ def test_kernel_statistics_match_numpy(seed):
 def test_icp_results_do_not_depend_on_the_path(monkeypatch, near_collinear):
     """Compiled (whole lattice, and level by level as searches over 2^16 sets run) and
     numpy engines give the same result: sets, set and per-variable p-values, intervals."""
-    from icp_rl.causal.glm_icp import linear as linear_icp
+    from icp_rl.causal.engines import linear as linear_icp
 
     rng = np.random.default_rng(4)
     env = np.repeat([0, 1, 2], 400)
@@ -79,7 +79,7 @@ def test_icp_results_do_not_depend_on_the_path(monkeypatch, near_collinear):
 def test_compiled_screening_gives_the_exhaustive_pvalues(monkeypatch):
     """The compiled screening picks candidates whose exact tails give the p-values of
     evaluating all 2K tails (as the numpy screening does)."""
-    from icp_rl.causal.glm_icp.invariance_tests import approximate_pvalues
+    from icp_rl.causal.invariance.linear import approximate_pvalues
 
     rng = np.random.default_rng(5)
     sizes = np.array([60, 400, 3000, 25])
@@ -157,7 +157,7 @@ def test_whole_lattice_pass_gives_the_per_level_search(monkeypatch, ill_conditio
     """Small searches run every set in one compiled pass (accepted sets added at once,
     per-variable p-values from the compiled kernel; with refits from the rows, level by
     level); the result is the per-level search's."""
-    from icp_rl.causal.glm_icp import linear as linear_icp
+    from icp_rl.causal.engines import linear as linear_icp
 
     rng = np.random.default_rng(9)
     env = np.repeat([0, 1, 2], 300)
@@ -193,7 +193,7 @@ def test_whole_lattice_pass_gives_the_per_level_search(monkeypatch, ill_conditio
 def test_whole_lattice_pass_gives_the_heavy_tail_note(monkeypatch, seed, best_accepted):
     """The whole-lattice pass hands its best set (and its coefficients, when accepted) to
     the heavy-tail note: the note is the per-level search's, covariates included."""
-    from icp_rl.causal.glm_icp import linear as linear_icp
+    from icp_rl.causal.engines import linear as linear_icp
 
     rng = np.random.default_rng(seed)
     env = np.repeat([0, 1, 2], 400)
@@ -213,7 +213,7 @@ def test_whole_lattice_pass_gives_the_heavy_tail_note(monkeypatch, seed, best_ac
 def test_compiled_max_excluding_gives_the_store_s():
     """Per-variable p-values of padded sets (compiled) equal ``SetPValues.max_excluding``,
     ties, the empty set and a variable in every set included."""
-    from icp_rl.causal._subsets import SetPValues
+    from icp_rl.causal.search.sets import SetPValues
 
     rng = np.random.default_rng(3)
     p = 9
@@ -246,7 +246,7 @@ def test_small_searches_do_not_load_numba_large_ones_do():
 
     code = (
         "import sys, numpy as np, icp_rl\n"
-        "from icp_rl.causal.glm_icp import _kernels\n"
+        "from icp_rl.causal import _kernels\n"
         "rng = np.random.default_rng(0); env = np.repeat([0, 1], 200)\n"
         "X = rng.normal(size=(400, 6)); y = X[:, 0] + rng.normal(size=400)\n"
         "icp_rl.icp(X, y, env); print('numba' in sys.modules, _kernels.active())\n"
@@ -260,7 +260,7 @@ def test_small_searches_do_not_load_numba_large_ones_do():
 def test_accepted_sets_added_at_once_or_level_by_level_agree():
     """``AcceptedSets.add_padded`` (the whole-lattice pass) keeps what ``add`` per size
     keeps: counts, intersection, interval hull, the sets and their coefficients."""
-    from icp_rl.causal.glm_icp.search import AcceptedSets
+    from icp_rl.causal.search.walk import AcceptedSets
 
     rng = np.random.default_rng(11)
     p = 6

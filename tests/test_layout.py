@@ -1,4 +1,4 @@
-"""The shape of ``icp_rl/causal``: no import circles, no function over 80 lines.
+"""The shape of the package ``icp_rl``: no import circles, no function over 80 lines.
 
 Both checks read the source with ``ast`` (nothing is imported), so they hold for every code
 path, including imports done inside functions.
@@ -12,8 +12,7 @@ path, including imports done inside functions.
   points at the submodule ``P.n`` when there is one, else at ``P``. Importing ``P.m`` also
   runs the ``__init__`` of every package above ``m`` that does not contain ``A``, so those
   packages get an edge too (a package importing its own submodules is not a circle). The
-  graph spans all of ``icp_rl``, so a circle through a module outside ``causal`` is seen
-  as well; the test fails on every circle that passes through ``icp_rl.causal``.
+  graph spans all of ``icp_rl`` and the test fails on every circle in it.
 """
 
 from __future__ import annotations
@@ -129,22 +128,40 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     return out
 
 
-def test_no_function_in_causal_is_longer_than_80_lines():
-    too_long = long_functions(PACKAGE / "causal")
+def test_no_function_in_the_package_is_longer_than_80_lines():
+    too_long = long_functions(PACKAGE)
     assert not too_long, "split these functions:\n" + "\n".join(too_long)
 
 
-def test_causal_has_no_import_circles():
-    circles = [c for c in cycles(import_graph(PACKAGE))
-               if any(m.startswith("icp_rl.causal") for m in c)]
+def test_the_package_has_no_import_circles():
+    graph = import_graph(PACKAGE)
+    assert {"icp_rl", "icp_rl.cli", "icp_rl.rl.transitions", "icp_rl.causal",
+            "icp_rl.abstractions"} <= set(graph)  # the graph spans the whole package
+    circles = cycles(graph)
     assert not circles, f"import circles: {circles}"
+
+
+def test_the_rl_tables_import_downwards():
+    """The column layout, then the table, then the moments every reader returns."""
+    graph = import_graph(PACKAGE)
+    rl = {name for name in graph if name.startswith("icp_rl.rl")}
+    assert not graph["icp_rl.rl.layout"] & rl
+    assert "icp_rl.rl.transitions" not in graph["icp_rl.rl.table_io"]
+    assert "icp_rl.rl.table_io" in graph["icp_rl.rl.transitions"]
+    assert "icp_rl.rl.transitions" in graph["icp_rl.rl.moments"]
+    assert "icp_rl.rl.moments" in graph["icp_rl.rl.episodes"]
+    assert "icp_rl.rl.logged" not in graph["icp_rl.rl.episodes"]
+    assert {"icp_rl.rl.episodes", "icp_rl.rl.moments"} <= graph["icp_rl.rl.logged"]
 
 
 def test_the_causal_front_doors_import_downwards():
     graph = import_graph(PACKAGE)
-    assert "icp_rl.causal.glm_icp.search" in graph["icp_rl.causal.glm_icp.linear"]
-    assert "icp_rl.causal.glm_icp.search" in graph["icp_rl.causal.glm_icp.logistic"]
-    assert "icp_rl.causal.glm_icp.logistic" in graph["icp_rl.causal.glm_icp.front"]
+    assert "icp_rl.causal.search.walk" in graph["icp_rl.causal.engines.linear"]
+    assert "icp_rl.causal.search.walk" in graph["icp_rl.causal.engines.logistic"]
+    assert "icp_rl.causal.engines.logistic" in graph["icp_rl.causal.front"]
+    # the compiled kernels are on the ground floor: nothing of icp_rl.causal but each other
+    assert graph["icp_rl.causal._kernels"] <= {"icp_rl.causal._kernels_numba"}
+    assert "icp_rl.causal._kernels" in graph["icp_rl.causal.engines._gram"]
     assert "icp_rl.causal.scm.model" in graph["icp_rl.causal.scm.generators"]
 
 

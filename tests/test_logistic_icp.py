@@ -10,7 +10,7 @@ import pytest
 import r_fixtures
 from scipy import stats
 
-from icp_rl.causal.glm_icp.logistic import classification_icp
+from icp_rl.causal.engines.logistic import classification_icp
 
 CASES = ["sb1", "sb2"]
 RTOL = 1e-7  # the fits replicate R's glm.fit iterations; observed agreement ~1e-12

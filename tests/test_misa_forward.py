@@ -8,7 +8,7 @@ import pytest
 
 import icp_rl
 from icp_rl.abstractions._misa_design import _Design, _forward_pvalues
-from icp_rl.causal.regression_tests import environment_coefficient_test
+from icp_rl.causal.invariance.regression import environment_coefficient_test
 from icp_rl.rl import TransitionTable
 
 SEEDS = range(5)

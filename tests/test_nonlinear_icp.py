@@ -16,14 +16,10 @@ from scipy import stats
 from sklearn.ensemble import RandomForestRegressor
 from sklearn.linear_model import LinearRegression
 
-from icp_rl.causal.nonlinear_icp import (
-    MAX_NONLINEAR_SETS,
-    NonlinearICPResult,
-    minimal_hitting_sets,
-    nonlinear_icp,
-)
-from icp_rl.causal.nonlinear_tests import ks_pvalue, residual_distribution_pvalue
+from icp_rl.causal.invariance.nonlinear import ks_pvalue, residual_distribution_pvalue
+from icp_rl.causal.nonlinear_icp import MAX_NONLINEAR_SETS, NonlinearICPResult, nonlinear_icp
 from icp_rl.causal.scm import SCM, Intervention
+from icp_rl.causal.search.minimal import minimal_hitting_sets
 
 
 def small_forest() -> RandomForestRegressor:

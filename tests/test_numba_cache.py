@@ -28,8 +28,8 @@ CHILD = r"""
 import json, os, sys
 import numpy as np
 import numba
-from icp_rl.causal.glm_icp import _kernels
-from icp_rl.causal._subsets import SetPValues
+from icp_rl.causal import _kernels
+from icp_rl.causal.search.sets import SetPValues
 loaded = _kernels.load_compiled_kernels()
 rng = np.random.default_rng(0)
 idx = np.array([[0, 1], [1, 2], [0, 3], [2, 3]], dtype=np.int64)
@@ -47,7 +47,7 @@ def test_kernels_compile_without_a_writable_cache(tmp_path: Path) -> None:
     site = tmp_path / "site"
     shutil.copytree(PACKAGE, site / "icp_rl", ignore=shutil.ignore_patterns("__pycache__"))
     # a regular file where numba would create its cache directory: not writable for anyone
-    (site / "icp_rl" / "causal" / "glm_icp" / "__pycache__").write_text("blocked")
+    (site / "icp_rl" / "causal" / "__pycache__").write_text("blocked")
     blocked = tmp_path / "not-a-directory"
     blocked.write_text("blocked")
     private_tmp = tmp_path / "tmp"
@@ -103,7 +103,7 @@ icp_rl.icp(X, y, env, max_set_size=17, progress=True)   # already loaded: no not
 
 
 def test_first_large_search_says_it_loads_the_kernels() -> None:
-    from icp_rl.causal.glm_icp._kernels import FIRST_COMPILE_NOTE
+    from icp_rl.causal._kernels import FIRST_COMPILE_NOTE
 
     env = {k: v for k, v in os.environ.items() if k != "ICP_RL_NO_NUMBA"}
     out = subprocess.run([sys.executable, "-c", FIRST_SEARCH], env=env, capture_output=True,

@@ -7,13 +7,13 @@ import pytest
 import statsmodels.api as sm
 from scipy import stats
 
-from icp_rl.causal.moments import EnvironmentMoments
-from icp_rl.causal.regression_tests import (
+from icp_rl.causal.invariance.regression import (
     environment_coefficient_pvalues,
     environment_coefficient_test,
     nested_f_test,
     nested_f_test_from_moments,
 )
+from icp_rl.causal.moments import EnvironmentMoments
 
 
 def reference_coefficient_pvalues(X, y, env):

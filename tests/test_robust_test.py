@@ -7,7 +7,7 @@ import pytest
 from scipy import stats
 
 import icp_rl
-from icp_rl.causal.glm_icp.robust_test import brown_forsythe_pvalues, robust_pvalues
+from icp_rl.causal.invariance.robust import brown_forsythe_pvalues, robust_pvalues
 
 
 def test_brown_forsythe_matches_scipy_levene_median():

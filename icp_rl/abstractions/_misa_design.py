@@ -13,9 +13,8 @@ import pandas as pd
 
 from ..causal import icp, invariant_ancestry_search, nonlinear_icp
 from ..causal.ancestry import ancestry_from_search
-from ..causal.glm_icp.block import icp_from_block
-from ..causal.moments import EnvironmentMoments
-from ..causal.nonlinear_tests import (
+from ..causal.engines.block import icp_from_block
+from ..causal.invariance.nonlinear import (
     GAIN_TOLERANCE,
     environment_folds,
     one_hot,
@@ -23,10 +22,11 @@ from ..causal.nonlinear_tests import (
     prediction_gain_pvalue,
     relevance_pvalues,
 )
-from ..causal.regression_tests import (
+from ..causal.invariance.regression import (
     environment_coefficient_pvalues,
     nested_f_test_from_moments,
 )
+from ..causal.moments import EnvironmentMoments
 from ..rl.logged import TransitionMoments, table_moments
 from ..rl.transitions import TransitionTable
 from .causal_state import REWARD
@@ -261,7 +261,7 @@ def _check_nonlinear_budget(n_candidates: int, max_set_size: int | None,
                             preselection: str | None, max_preselected: int) -> None:
     """Refuse, before any fit, a nonlinear search the caller has not bounded whose
     per-target set count exceeds ``MAX_MISA_NONLINEAR_SETS``."""
-    from ..causal._subsets import count_subsets
+    from ..causal.search.sets import count_subsets
 
     if preselection is not None or max_set_size is not None:
         return

@@ -8,8 +8,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..causal.ancestry_result import IASResult
-from ..causal.result import ICPResult, _json_float, json_label
+from ..causal.results.ancestry import IASResult
+from ..causal.results.icp import ICPResult, _json_float, json_label
 
 if TYPE_CHECKING:  # networkx is imported only when a graph is built
     import networkx as nx
@@ -70,7 +70,7 @@ class CausalStateResult:
         ``"linear"``, ``"nonlinear"`` or the regressor's repr.
     method : {"icp", "ias"}
         How each linear target was searched. With ``"ias"``, ``per_target`` holds
-        [`IASResult`][icp_rl.causal.ancestry_result.IASResult] objects, an edge ``u -> v``
+        [`IASResult`][icp_rl.causal.IASResult] objects, an edge ``u -> v``
         (``source="ias"``) means ``u`` is among the estimated ancestors of ``v`` and its
         ``pvalue`` is the largest p-value of a minimally invariant set holding ``u``, and
         ``alpha_per_test`` is ``alpha / (state_dim + 1)``.
@@ -206,12 +206,12 @@ class CausalStateResult:
 
         Indexed by ``(target, variable)``: the target is ``"reward"`` or a state variable
         whose next value was explained, the variable a candidate parent. Columns as in
-        [`ICPResult.summary_frame`][icp_rl.causal.result.ICPResult.summary_frame]
+        [`ICPResult.summary_frame`][icp_rl.causal.ICPResult.summary_frame]
         (``pvalue``, ``lower``, ``upper``, ``maximin``, ``causal``), plus
         ``model_rejected`` (of the target's ICP run), ``unresolved`` (the target is in
         ``unresolved``) and ``selected`` (the variable is in the selected state; with a
         nonlinear model the interval columns are NaN; with ``method="ias"`` the columns of
-        [`IASResult.summary_frame`][icp_rl.causal.ancestry_result.IASResult.summary_frame]).
+        [`IASResult.summary_frame`][icp_rl.causal.IASResult.summary_frame]).
         ``to_frame()`` is the same table.
         """
         import pandas as pd

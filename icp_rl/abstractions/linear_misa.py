@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..causal.nonlinear_tests import GAIN_TOLERANCE
+from ..causal.invariance.nonlinear import GAIN_TOLERANCE
 from .causal_state import CausalStateResult
 from .environment_table import as_environment_table
 from .misa_data import check_misa_data, misa_data
@@ -87,7 +87,7 @@ def select_causal_state(
     max_set_size : int, optional
         Largest candidate set per ICP call (default: all subsets of the state).
     test : str or callable, optional
-        The invariance test, passed to [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp] (default
+        The invariance test, passed to [`icp_rl.icp`][icp_rl.causal.icp] (default
         ``"approximate"``) or,
         for a nonlinear model, to
         [`icp_rl.nonlinear_icp`][icp_rl.causal.nonlinear_icp.nonlinear_icp] (default
@@ -104,7 +104,7 @@ def select_causal_state(
 
         * ``"significant"``: its parents are the candidates with a non-zero coefficient in
           the regression with environment-specific coefficients and noise variances
-          ([coefficient test][icp_rl.causal.regression_tests.environment_coefficient_pvalues]),
+          ([coefficient test][icp_rl.causal.invariance.regression.environment_coefficient_pvalues]),
           each tested at ``alpha_per_test / n_candidates`` (Bonferroni, so the call keeps the
           ICP call's level). Valid when the environments change the weights or the noise
           of the target's mechanism but not its parents (different physics, the common
@@ -120,7 +120,7 @@ def select_causal_state(
         nonlinear model, ``"significant"`` takes the candidates whose leave-one-out
         prediction gain, given all other candidates, the actions and the environment
         dummies (so the fit may differ between environments), exceeds the tolerance
-        ([`relevance_pvalues`][icp_rl.causal.nonlinear_tests.relevance_pvalues]), at the same
+        ([`relevance_pvalues`][icp_rl.causal.invariance.nonlinear.relevance_pvalues]), at the same
         levels.
     model : {"linear", "nonlinear"} or scikit-learn regressor, default "linear"
         ``"linear"``: linear ICP per target (Algorithm 1). ``"nonlinear"`` or a regressor:
@@ -182,7 +182,7 @@ def select_causal_state(
         For high-dimensional states: each ICP call first preselects ``max_preselected``
         candidate state variables on the pooled data. ``"lasso"``, ``"stability"`` and
         ``"boosting"`` with ``model="linear"``
-        (see [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp]);
+        (see [`icp_rl.icp`][icp_rl.causal.icp]);
         ``"random_forest"`` (impurity importance, R's ``varSelectionRF``) with a nonlinear
         model (see [`icp_rl.nonlinear_icp`][icp_rl.causal.nonlinear_icp.nonlinear_icp]): its
         search then costs ``2^max_preselected`` sets per target instead of ``2^p``. A

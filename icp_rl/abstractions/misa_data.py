@@ -14,7 +14,7 @@ from typing import Any
 
 import pandas as pd
 
-from ..causal.glm_icp.invariance_tests import resolve_test
+from ..causal.invariance.registry import resolve_test
 from ..rl.logged import TransitionMoments, is_streamed_source, table_moments, transition_moments
 from ..rl.transitions import TransitionTable
 from .causal_state import REWARD

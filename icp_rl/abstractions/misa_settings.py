@@ -7,8 +7,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..causal._validation import check_alpha
-from ..causal.nonlinear_tests import GAIN_TOLERANCE, check_int, check_regressor
+from ..causal._validation import check_alpha, check_int, check_regressor
+from ..causal.invariance.nonlinear import GAIN_TOLERANCE
 from ._misa_design import SearchOptions, _check_preselection
 from .misa_data import needs_rows
 

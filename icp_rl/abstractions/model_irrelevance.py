@@ -5,7 +5,7 @@ next value of ``phi`` depend on ``x`` only through ``phi(x)`` (and the action). 
 transitions this is a testable claim: for each target (the reward and each next
 ``phi`` variable), the pooled F-test of the excluded state variables given ``phi`` and the
 actions, with environment intercepts
-([`nested_f_test_from_moments`][icp_rl.causal.regression_tests.nested_f_test_from_moments]);
+([`nested_f_test_from_moments`][icp_rl.causal.invariance.regression.nested_f_test_from_moments]);
 the per-target p-values are combined by Bonferroni.
 """
 
@@ -17,17 +17,15 @@ from typing import Any
 
 import numpy as np
 
-from ..causal._validation import check_alpha, encode_environments
-from ..causal.moments import EnvironmentMoments
-from ..causal.nonlinear_tests import (
+from ..causal._validation import check_alpha, check_int, check_regressor, encode_environments
+from ..causal.invariance.nonlinear import (
     GAIN_TOLERANCE,
-    check_int,
-    check_regressor,
     environment_folds,
     one_hot,
     prediction_gain_pvalue,
 )
-from ..causal.regression_tests import FTestResult, nested_f_test_from_moments
+from ..causal.invariance.regression import FTestResult, nested_f_test_from_moments
+from ..causal.moments import EnvironmentMoments
 from ..rl.transitions import TransitionTable
 from .environment_table import as_environment_table
 from .misa_settings import default_nonlinear_regressor
@@ -227,7 +225,7 @@ def model_irrelevance_test(buffer: Any, state_indices: Sequence[Any], *,
     model : {"linear", "nonlinear"} or scikit-learn regressor, default "linear"
         ``"linear"``: the F-tests above. Otherwise, per target, the cross-fitted
         prediction-gain test
-        ([`prediction_gain_pvalue`][icp_rl.causal.nonlinear_tests.prediction_gain_pvalue])
+        ([`prediction_gain_pvalue`][icp_rl.causal.invariance.nonlinear.prediction_gain_pvalue])
         of the excluded variables given ``phi``, the actions and the environment dummies,
         with the regressor (``"nonlinear"``: the default of ``select_causal_state``).
     n_folds, seed, tolerance

@@ -1,35 +1,53 @@
 """Statistics: invariant causal prediction, invariance tests, sufficient statistics.
 
-Layout:
+The tree, by floor, from the top down: a module imports only from its own floor and the
+floors below it (the two leaves ``plots`` and ``preselection`` import nothing from
+``icp_rl.causal``, so any floor may use them).
 
-- ``glm_icp/``: ICP of (generalised) linear models, R's ``ICP``: the front door
-  ``front.icp``, the subset search both engines share (``search``), the engines per model
-  (``linear.icp_from_moments`` on the Gram-matrix engine ``_engine``/``_kernels``,
-  ``logistic.classification_icp``), ``block.icp_from_block`` and the invariance tests of one
-  set (``invariance_tests``, ``robust_test``);
-- ``nonlinear_icp``, ``nonlinear_tests``: nonlinear ICP; ``hidden_icp``: ICP with hidden
-  variables; ``ancestry``, ``ancestry_result``: invariant ancestry search (built on ICP);
-- ``scm/``: the simulator with known causal truth (``model.SCM``, ``interventions``,
-  random ``generators``);
-- shared by all of them: ``moments`` (sufficient statistics), ``result`` (``ICPResult``),
-  ``preselection``, ``regression_tests``, ``estimator`` (the scikit-learn ``ICP``), ``plots``
-  and the private ``_validation``, ``_names``, ``_subsets``, ``_linalg``.
+- the methods (the front doors): ``front`` ([`icp`][icp_rl.causal.icp] on rows: input
+  checks, covariates, candidates, preselection, dispatch to the linear or the logistic
+  engine), ``ancestry`` ([`invariant_ancestry_search`][icp_rl.causal.invariant_ancestry_search]),
+  ``hidden_icp`` (ICP under hidden variables), ``nonlinear_icp`` (nonlinear ICP),
+  ``estimator`` (the scikit-learn selector ``ICP``), and the leaves ``preselection`` (lasso,
+  stability, boosting) and ``plots``;
+- ``engines/``: linear and logistic ICP (``linear.icp_from_moments`` on the Gram-matrix
+  engine ``_gram``, its row-accurate refits ``_row_factors`` and notes ``_diagnostics``;
+  ``logistic.classification_icp``; ``block.icp_from_block`` from the moments of a wider
+  table; ``_restrict``, a search on some of the columns);
+- ``search/``: the subset search (``walk``, the chunked walk both engines share, and its
+  result; ``one_by_one``, nonlinear ICP's walk; ``minimal``, the minimal accepted sets of
+  ancestry search and the minimal hitting sets of nonlinear ICP);
+- ``invariance/``: the invariance tests (``registry``, the one resolver of ``test=`` for
+  linear, logistic and nonlinear ICP; ``linear``, the approximate and exact tests;
+  ``robust``; ``nonlinear``; ``regression``, the regression tests from moments) and
+  ``results/``: the result objects (``icp``: ``ICPResult``, ``SetCoefficients``,
+  ``EnvironmentSummary``; ``ancestry``: ``IASResult``; ``hidden``: ``HiddenICPResult``;
+  ``nonlinear``: ``NonlinearICPResult``);
+- the ground floor, importing nothing from ``icp_rl.causal`` but each other: ``moments``
+  (sufficient statistics), ``search/sets`` (the enumeration of candidate sets and the store
+  of their p-values), the compiled kernels ``_kernels`` (numba, optional) and
+  ``_kernels_numba``, ``_linalg`` (batched small linear algebra), ``_validation`` (argument
+  checks) and ``_names``;
+- ``scm/``, on its own: the simulator with known causal truth (``model.SCM``,
+  ``interventions``, random ``generators``).
 
-``linear_icp``, ``logistic_icp``, ``block_icp``, ``invariance_tests``, ``robust_test`` and
-``scm_random`` are the old module paths, kept as aliases of their new homes.
+The public names are those below (most also as ``icp_rl.<name>``); the modules behind them
+may move.
 """
 
+from ._kernels import load_compiled_kernels
 from .ancestry import (
     IASResult,
     invariant_ancestry_search,
     invariant_ancestry_search_from_moments,
 )
-from .glm_icp import classification_icp, icp, icp_from_moments
-from .glm_icp._kernels import load_compiled_kernels
+from .engines.linear import icp_from_moments
+from .engines.logistic import classification_icp
+from .front import icp
 from .hidden_icp import HiddenICPResult, hidden_icp
 from .moments import EnvironmentMoments, Moments
 from .nonlinear_icp import NonlinearICPResult, nonlinear_icp
-from .result import EnvironmentSummary, ICPResult, SetCoefficients
+from .results.icp import EnvironmentSummary, ICPResult, SetCoefficients
 
 __all__ = [
     "icp",

@@ -1,7 +1,10 @@
 """Input validation shared by the ICP entry points.
 
-Every check raises a ``ValueError`` or ``TypeError`` that names the argument, says what
-was wrong and how to fix it.
+The data (``validate_icp_data``, ``encode_environments``, ``validate_covariates``), the
+levels and flags (``check_alpha``, ``check_flag``, ``check_int``, ``check_max_set_size``) and
+the regressor of nonlinear ICP and nonlinear MISA (``check_regressor``, which supplies
+``default_regressor`` when none is given). Every check raises a ``ValueError`` or
+``TypeError`` that names the argument, says what was wrong and how to fix it.
 """
 
 from __future__ import annotations
@@ -9,11 +12,16 @@ from __future__ import annotations
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 from numbers import Integral, Real
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
 
-__all__ = ["ValidatedData", "check_alpha", "validate_icp_data"]
+if TYPE_CHECKING:
+    from sklearn.ensemble import RandomForestRegressor
+
+__all__ = ["ValidatedData", "check_alpha", "validate_icp_data", "check_int", "check_regressor",
+           "default_regressor"]
 
 
 @dataclass(frozen=True)
@@ -322,3 +330,47 @@ def validate_covariates(covariates: object, n: int) -> np.ndarray:
             "those rows"
         )
     return arr
+
+
+def check_int(value: object, name: str, minimum: int) -> int:
+    """``value`` as an int >= ``minimum`` (bools are rejected)."""
+    if isinstance(value, bool) or not isinstance(value, Integral):
+        raise TypeError(f"{name} must be an integer, got {type(value).__name__}")
+    if value < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value}")
+    return int(value)
+
+
+def default_regressor(seed: int = 0) -> RandomForestRegressor:
+    """The default regressor: ``RandomForestRegressor(n_estimators=100, min_samples_leaf=5)``.
+
+    A random forest needs no tuning or scaling, is deterministic given ``seed``, runs
+    single-threaded (no OpenMP pool to oversubscribe on a shared machine) and is the forest
+    option of R's tests (``nodesize = 5``).
+
+    Examples
+    --------
+    >>> default_regressor(3).get_params()["min_samples_leaf"]
+    5
+    """
+    from sklearn.ensemble import RandomForestRegressor
+
+    return RandomForestRegressor(n_estimators=100, min_samples_leaf=5, random_state=seed)
+
+
+def check_regressor(regressor: object, seed: int) -> object:
+    """The regressor to clone for every fit (the default when ``regressor`` is None)."""
+    if regressor is None:
+        return default_regressor(seed)
+    if isinstance(regressor, type):
+        raise TypeError(
+            f"regressor must be an estimator instance, got the class {regressor.__name__}; "
+            f"pass {regressor.__name__}()"
+        )
+    if not (hasattr(regressor, "fit") and hasattr(regressor, "predict")
+            and hasattr(regressor, "get_params")):
+        raise TypeError(
+            "regressor must be a scikit-learn style regressor with fit, predict and "
+            f"get_params (e.g. RandomForestRegressor()), got {type(regressor).__name__}"
+        )
+    return regressor

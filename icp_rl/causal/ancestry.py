@@ -10,35 +10,33 @@ of all invariant sets, lies in every minimally invariant set, so ICP's output is
 of IAS's.
 
 The statistics run on the p-values of
-[`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp] /
-[`icp_rl.icp_from_moments`][icp_rl.causal.glm_icp.linear.icp_from_moments] (one pass over
-the sets; ``result.set_pvalues``); the minimality check is a single pass over the tested
-sets by size, each set's children looked up by their rank in the combinatorial number
-system.
+[`icp_rl.icp`][icp_rl.causal.icp] /
+[`icp_rl.icp_from_moments`][icp_rl.causal.icp_from_moments] (one pass over
+the sets; ``result.set_pvalues``); the minimality check
+([`minimal_accepted_sets`][icp_rl.causal.search.minimal.minimal_accepted_sets]) is a single
+pass over the tested sets by size, each set's children looked up by their rank in the
+combinatorial number system. The result is an [`IASResult`][icp_rl.causal.IASResult].
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from math import comb
 from numbers import Integral
-from typing import Any
 
 import numpy as np
 
-from ._subsets import SetPValues, count_subsets
 from ._validation import check_alpha
-from .ancestry_result import IASResult
-from .glm_icp import icp, icp_from_moments
-from .glm_icp._restrict import resolve_candidates
+from .engines._restrict import resolve_candidates
+from .engines.linear import icp_from_moments
+from .front import icp
 from .moments import EnvironmentMoments
-from .result import ICPResult
+from .results.ancestry import IASResult
+from .results.icp import ICPResult
+from .search.minimal import minimal_accepted_sets
+from .search.sets import SetPValues, count_subsets
 
 __all__ = ["invariant_ancestry_search", "invariant_ancestry_search_from_moments",
            "ancestry_from_search", "minimal_accepted_sets", "IASResult"]
-
-#: Rows per chunk of the minimality pass (bounds its memory).
-_CHUNK = 1 << 18
 
 
 def _check_size(max_set_size: object, p: int) -> int:
@@ -81,87 +79,6 @@ def _levels(alpha: float, alpha0: object, max_minimal_sets: object, n_sets: int
     return level, level0, divisor
 
 
-def _binomials(p: int, m: int) -> np.ndarray:
-    """``T[n, k] = C(n, k)`` for ``n <= p``, ``k <= m`` (int64; bounded by the set count)."""
-    T = np.zeros((p + 1, m + 1), dtype=np.int64)
-    for n in range(p + 1):
-        for k in range(min(n, m) + 1):
-            T[n, k] = comb(n, k)
-    return T
-
-
-def _ranks(idx: np.ndarray, p: int, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Lexicographic ranks of sorted rows ``c`` (B, s) among the s-subsets of ``range(p)``,
-    and of each row's children ``c - {c_i}`` (B, s) among the (s-1)-subsets.
-
-    ``rank(c) = C(p, s) - 1 - sum_k C(p-1-c_k, s-k)``. Dropping ``c_i`` keeps the terms of
-    the members after it and lowers the second argument of those before it by one, so all
-    children come from a prefix and a suffix sum: O(s) per set.
-    """
-    B, s = idx.shape
-    c = idx.astype(np.intp)
-    k = np.arange(s)
-    after = T[p - 1 - c, s - k]             # the row's own terms
-    before = T[p - 1 - c, s - 1 - k]        # the same members one position earlier
-    rank = T[p, s] - 1 - after.sum(axis=1)
-    prefix = np.cumsum(before, axis=1) - before              # sum over k < i
-    suffix = after.sum(axis=1, keepdims=True) - np.cumsum(after, axis=1)  # sum over k > i
-    children = T[p, s - 1] - 1 - prefix - suffix
-    return rank, children
-
-
-def minimal_accepted_sets(set_pvalues: SetPValues | Any, p: int, max_set_size: int,
-                          level: float) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
-    """Sets with p-value > ``level`` none of whose non-empty strict subsets has one.
-
-    ``set_pvalues`` must hold every non-empty subset of ``range(p)`` with at most
-    ``max_set_size`` members (the empty set is not consulted: the caller decides it).
-    Returns, per size 1..max_set_size, the minimal accepted sets as sorted index rows
-    ``(k, s)`` and their p-values ``(k,)``.
-
-    One pass by size: ``covered[S]`` ("S or one of its subsets is accepted") is
-    ``accepted[S] or covered[S - {j}]`` for some member j, looked up by lexicographic rank,
-    so the cost is O(sum_s C(p, s) * s), linear in the number of set members tested.
-    """
-    m = int(max_set_size)
-    levels = {idx.shape[1]: (idx, pv) for idx, pv in set_pvalues.levels()}
-    T = _binomials(p, m)
-    covered_prev = np.zeros(1, dtype=bool)  # the empty set: rejected (decided by the caller)
-    out_idx: list[np.ndarray] = []
-    out_pv: list[np.ndarray] = []
-    for s in range(1, m + 1):
-        total = int(T[p, s])
-        if s not in levels or len(levels[s][1]) != total:
-            have = 0 if s not in levels else len(levels[s][1])
-            raise ValueError(f"set_pvalues holds {have} sets of size {s}, expected all "
-                             f"{total}; run the search without stop_if_empty")
-        idx_all, pv_all = levels[s]
-        covered = np.zeros(total, dtype=bool)
-        seen = np.zeros(total, dtype=bool)
-        found_idx, found_pv = [], []
-        for start in range(0, total, _CHUNK):
-            idx = np.sort(np.asarray(idx_all[start:start + _CHUNK], dtype=np.intp), axis=1)
-            pv = np.asarray(pv_all[start:start + _CHUNK], dtype=np.float64)
-            accepted = pv > level
-            rank, children = _ranks(idx, p, T)
-            if covered_prev.any():
-                dominated = covered_prev[children].any(axis=1)
-            else:
-                dominated = np.zeros(len(pv), dtype=bool)
-            seen[rank] = True
-            covered[rank] = accepted | dominated
-            keep = accepted & ~dominated
-            if keep.any():
-                found_idx.append(idx[keep])
-                found_pv.append(pv[keep])
-        if not seen.all():
-            raise ValueError(f"set_pvalues does not hold every set of size {s} exactly once")
-        out_idx.append(np.concatenate(found_idx) if found_idx else np.zeros((0, s), np.int64))
-        out_pv.append(np.concatenate(found_pv) if found_pv else np.zeros(0))
-        covered_prev = covered
-    return tuple(out_idx), tuple(out_pv)
-
-
 def _search_size(X: object, candidates: object) -> int:
     shape = np.shape(X)
     if len(shape) != 2:
@@ -191,7 +108,7 @@ def invariant_ancestry_search(
     """Invariant Ancestry Search: ancestors of ``y`` among the columns of ``X``.
 
     Every set S of at most ``m = max_set_size`` predictors is tested for invariance with
-    the tests of [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp]; the estimate is the union
+    the tests of [`icp_rl.icp`][icp_rl.causal.icp]; the estimate is the union
     of the *minimally invariant* sets: sets accepted (p-value > the per-set level) none
     of whose strict subsets is accepted (Mogensen, Thams & Peters, "Invariant Ancestry
     Search", ICML 2022, arXiv:2202.00913: minimal invariance and the procedures IAS and
@@ -226,7 +143,7 @@ def invariant_ancestry_search(
     minimal. On random linear SCMs with a few hundred rows per environment the error rate
     is several times ``alpha`` and grows with p; see ``benchmarks/ias.py``.
 
-    ICP. ``result.icp_result`` is [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp] run at
+    ICP. ``result.icp_result`` is [`icp_rl.icp`][icp_rl.causal.icp] run at
     the per-set level on the same p-values; whenever the empty set is rejected at
     ``alpha0``, its estimate is a subset of ``result.ancestors`` (every accepted set
     contains the intersection of all accepted sets). ICP at the unadjusted ``alpha`` need
@@ -242,7 +159,7 @@ def invariant_ancestry_search(
     alpha : float, default 0.05
         Level of the guarantee.
     test : {"approximate", "exact", "robust"} or callable, default "approximate"
-        Passed to [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp] (any test it accepts).
+        Passed to [`icp_rl.icp`][icp_rl.causal.icp] (any test it accepts).
     max_set_size : int, optional
         ``m``: largest set tested (default all p; IAS_m otherwise).
     alpha0 : float, optional
@@ -253,13 +170,13 @@ def invariant_ancestry_search(
         ``alpha / max_minimal_sets``. Default ``C(m)`` (always valid).
     covariates : array-like of shape (n, c), optional
         Columns in every regression, never selected (as in
-        [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp]).
+        [`icp_rl.icp`][icp_rl.causal.icp]).
     candidates : sequence of names or indices, optional
         Search only these columns (p = their number in ``C(m)``).
     progress : bool, optional
     seed : int, default 0
     family : {"auto", "gaussian", "binomial"}, default "auto"
-        As in [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp].
+        As in [`icp_rl.icp`][icp_rl.causal.icp].
 
     Returns
     -------
@@ -312,7 +229,7 @@ def invariant_ancestry_search_from_moments(
 
     The moments-based counterpart of
     [`invariant_ancestry_search`][icp_rl.causal.ancestry.invariant_ancestry_search], on
-    [`icp_rl.icp_from_moments`][icp_rl.causal.glm_icp.linear.icp_from_moments] (which says
+    [`icp_rl.icp_from_moments`][icp_rl.causal.icp_from_moments] (which says
     what ``rows`` and ``n_covariates`` are).
 
     Examples

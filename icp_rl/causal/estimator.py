@@ -10,7 +10,7 @@ from sklearn.base import BaseEstimator
 from sklearn.feature_selection import SelectorMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from .glm_icp import icp
+from .front import icp
 
 __all__ = ["ICP", "SingleEnvironmentWarning"]
 
@@ -22,7 +22,7 @@ class SingleEnvironmentWarning(UserWarning):
 class ICP(SelectorMixin, BaseEstimator):
     """Invariant causal prediction as a scikit-learn feature selector.
 
-    ``fit(X, y, environments=...)`` runs [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp];
+    ``fit(X, y, environments=...)`` runs [`icp_rl.icp`][icp_rl.causal.icp];
     ``transform`` keeps the estimated causal columns.
 
     Parameters

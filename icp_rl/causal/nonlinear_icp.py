@@ -1,39 +1,37 @@
 """Nonlinear Invariant Causal Prediction (Heinze-Deml, Peters & Meinshausen, 2018).
 
-The search of R's ``nonlinearICP``: the empty set, then all subsets by size, each tested for
+The search of R's ``nonlinearICP``: the empty set, then all subsets by size
+([`walk_one_by_one`][icp_rl.causal.search.one_by_one.walk_one_by_one]), each tested for
 invariance with a flexible regression
-([`icp_rl.causal.nonlinear_tests`][icp_rl.causal.nonlinear_tests]); the estimate is the intersection
-of the accepted sets, and when it is empty the *defining sets* (the minimal sets that meet every
-accepted set) say which groups hold at least one parent.
+([`icp_rl.causal.invariance.nonlinear`][icp_rl.causal.invariance.nonlinear]); the estimate is
+the intersection of the accepted sets, and when it is empty the *defining sets*
+([`minimal_hitting_sets`][icp_rl.causal.search.minimal.minimal_hitting_sets]: the minimal sets
+that meet every accepted set) say which groups hold at least one parent. The result is a
+[`NonlinearICPResult`][icp_rl.causal.NonlinearICPResult].
 """
 
 from __future__ import annotations
 
-import itertools
-import sys
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field, replace
+from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
-from tqdm.auto import tqdm
 
-from .._progress import show_progress
-from ._subsets import SetList, SetPValues, _index_dtype, combination_chunks, count_subsets
 from ._validation import (
     ValidatedData,
     check_alpha,
     check_flag,
+    check_int,
     check_max_set_size,
+    check_regressor,
     validate_covariates,
     validate_icp_data,
 )
-from .nonlinear_tests import (
+from .invariance.nonlinear import (
     GAIN_TOLERANCE,
     callable_pvalue,
     canonical_rows,
-    check_int,
-    check_regressor,
     environment_folds,
     environment_split,
     ks_pvalue,
@@ -42,10 +40,15 @@ from .nonlinear_tests import (
     prediction_gain_pvalue,
     random_forest_importance,
     residual_distribution_pvalue,
-    resolve_nonlinear_test,
     target_prediction_pvalue,
 )
-from .result import EnvironmentSummary, _json_float, json_label
+from .invariance.registry import resolve_test
+from .results.icp import EnvironmentSummary
+from .results.nonlinear import NonlinearICPResult
+from .search.minimal import MAX_HITTING_CANDIDATES, from_mask, minimal_hitting_sets
+from .search.one_by_one import OneByOneWalk, walk_one_by_one
+from .search.sets import SetList, SetPValues, count_subsets
+from .search.walk import describe_test
 
 __all__ = ["NonlinearICPResult", "nonlinear_icp", "minimal_hitting_sets",
            "MAX_NONLINEAR_SETS", "MAX_HITTING_CANDIDATES"]
@@ -53,194 +56,7 @@ __all__ = ["NonlinearICPResult", "nonlinear_icp", "minimal_hitting_sets",
 #: A search above this many sets (each costing ``n_folds`` fits) needs ``max_set_size``
 #: or ``preselection``.
 MAX_NONLINEAR_SETS = 2**14
-#: Searches with at least this many sets show a progress bar unless ``progress=False``.
-PROGRESS_THRESHOLD = 64
-#: The defining-set search examines at most this many candidate sets.
-MAX_HITTING_CANDIDATES = 100_000
 PRESELECTION_METHODS = ("random_forest",)
-
-
-def _mask(members: Iterable[int]) -> int:
-    out = 0
-    for j in members:
-        out |= 1 << int(j)
-    return out
-
-
-def _members(mask: int) -> frozenset:
-    return frozenset(j for j in range(mask.bit_length()) if mask >> j & 1)
-
-
-def minimal_hitting_sets(sets: Iterable[Iterable[int]],
-                         max_candidates: int = MAX_HITTING_CANDIDATES
-                         ) -> tuple[tuple[frozenset, ...], bool]:
-    """All minimal sets that share at least one member with every set in ``sets``.
-
-    Candidates are drawn from the members of ``sets`` by increasing size, so the output is
-    ordered by size, then lexicographically. Members of singleton sets belong to every
-    hitting set and are fixed first. At most ``max_candidates`` candidates are examined; the
-    second value is False when that cap stopped the search (the sets found are then all the
-    minimal hitting sets up to the last size searched completely, plus some of the next).
-    No set hits an empty set: a collection containing one gives ``((), True)``.
-
-    Examples
-    --------
-    >>> minimal_hitting_sets([{0, 1}, {1, 2}, {0, 2}])
-    ((frozenset({0, 1}), frozenset({0, 2}), frozenset({1, 2})), True)
-    >>> minimal_hitting_sets([{3}, {0, 1}, {1, 3}])
-    ((frozenset({0, 3}), frozenset({1, 3})), True)
-    """
-    masks = sorted({_mask(s) for s in sets}, key=lambda m: (m.bit_count(), m))
-    if not masks:
-        return (), True
-    if masks[0] == 0:
-        return (), True
-    minimal = [m for i, m in enumerate(masks) if not any(o & m == o for o in masks[:i])]
-    forced = _mask(j for m in minimal if m.bit_count() == 1 for j in _members(m))
-    rest = [m for m in minimal if not m & forced]
-    universe = sorted(_members(_mask(j for m in rest for j in _members(m))))
-    found: list[int] = []
-    examined = 0
-    for size in range(len(rest) + 1 if rest else 1):
-        for combo in itertools.combinations(universe, size):
-            examined += 1
-            if examined > max_candidates:
-                return tuple(_members(forced | h) for h in found), False
-            cand = _mask(combo)
-            if all(cand & m for m in rest) and not any(h & cand == h for h in found):
-                found.append(cand)
-    return tuple(_members(forced | h) for h in found), True
-
-
-@dataclass(frozen=True)
-class NonlinearICPResult:
-    """Outcome of [`nonlinear_icp`][icp_rl.causal.nonlinear_icp.nonlinear_icp].
-
-    Attributes
-    ----------
-    causal_set : frozenset of int
-        Estimated causal predictors (0-based columns): the intersection of the accepted
-        sets; empty when none (or the empty set) is accepted.
-    accepted_sets : SetList
-        The tested sets with p-value > alpha, in test order.
-    set_pvalues : SetPValues
-        p-value of every tested set (mapping frozenset -> float), the empty set included.
-    pvalues : ndarray of shape (p,)
-        Per variable, the largest p-value of a tested set without it; 1 for variables not
-        preselected, and all 1 when no set is accepted (the invariance model is rejected).
-    defining_sets : tuple of frozenset
-        When the estimate is empty: the minimal sets meeting every accepted set (each holds
-        at least one parent when the true parents are accepted). Empty otherwise.
-    defining_sets_complete : bool
-        False when the defining-set search hit
-        [`MAX_HITTING_CANDIDATES`][icp_rl.causal.nonlinear_icp.MAX_HITTING_CANDIDATES].
-    preselected : tuple of int or None
-        The columns kept by the preselection, None when all were searched.
-    complete : bool
-        False when ``stop_if_empty`` skipped sets (see
-        [`nonlinear_icp`][icp_rl.causal.nonlinear_icp.nonlinear_icp]).
-    """
-
-    causal_set: frozenset
-    accepted_sets: SetList
-    set_pvalues: SetPValues
-    pvalues: np.ndarray
-    defining_sets: tuple[frozenset, ...]
-    defining_sets_complete: bool
-    preselected: tuple[int, ...] | None
-    complete: bool
-    feature_names: tuple[str, ...]
-    environments: EnvironmentSummary
-    alpha: float
-    test: str
-    regressor: str
-    max_set_size: int
-    notes: tuple[str, ...] = field(default=())
-
-    def __post_init__(self) -> None:
-        self.pvalues.setflags(write=False)
-
-    @property
-    def causal_names(self) -> tuple[str, ...]:
-        """Names of the estimated causal predictors, in column order."""
-        return self.names_of(self.causal_set)
-
-    @property
-    def defining_names(self) -> tuple[tuple[str, ...], ...]:
-        """Feature names of each defining set."""
-        return tuple(self.names_of(s) for s in self.defining_sets)
-
-    @property
-    def model_rejected(self) -> bool:
-        """True when no tested set was accepted."""
-        return len(self.accepted_sets) == 0
-
-    @property
-    def n_sets_tested(self) -> int:
-        return len(self.set_pvalues)
-
-    def names_of(self, subset: Iterable[int]) -> tuple[str, ...]:
-        """Feature names of a set of column indices."""
-        return tuple(self.feature_names[j] for j in sorted(subset))
-
-    def summary(self) -> str:
-        """A readable account of the search and the per-variable p-values."""
-        envs = self.environments.describe()
-        head = [
-            "Nonlinear Invariant Causal Prediction",
-            f"  test: {self.test}   alpha: {self.alpha:g}   environments: {envs}",
-            f"  regressor: {self.regressor}",
-            f"  sets tested: {self.n_sets_tested}   accepted: {len(self.accepted_sets)}",
-        ]
-        if self.preselected is not None:
-            head.append("  preselected: " + ", ".join(self.names_of(self.preselected)))
-        if self.model_rejected:
-            head.append("  NO SET ACCEPTED: no set of predictors gives an invariant model "
-                        "(hidden variables or an intervention on the target?)")
-        head.append(f"  estimated causal predictors: {', '.join(self.causal_names) or '(empty)'}")
-        if self.defining_sets:
-            head.append("  defining sets (each holds a parent): " + "; ".join(
-                "{" + ", ".join(names) + "}" for names in self.defining_names))
-        head.extend(f"  note: {note}" for note in self.notes)
-        width = max(8, *(len(n) for n in self.feature_names))
-        lines = [f"  {'variable':<{width}}  {'p-value':>10}"]
-        chosen = set(range(len(self.feature_names)) if self.preselected is None
-                     else self.preselected)
-        for j, name in enumerate(self.feature_names):
-            mark = " *" if j in self.causal_set else (
-                "  (not preselected)" if j not in chosen else "")
-            lines.append(f"  {name:<{width}}  {self.pvalues[j]:>10.4g}{mark}")
-        return "\n".join(head + lines)
-
-    def __str__(self) -> str:
-        return self.summary()
-
-    def to_dict(self) -> dict[str, Any]:
-        """A JSON-serialisable dictionary (non-finite numbers become "inf"/"nan")."""
-        labels = self.environments.labels
-        return {
-            "test": self.test,
-            "alpha": self.alpha,
-            "regressor": self.regressor,
-            "max_set_size": self.max_set_size,
-            "complete": self.complete,
-            "feature_names": list(self.feature_names),
-            "environments": [{"label": json_label(lab), "n": int(m)}
-                             for lab, m in zip(labels, self.environments.sizes)],
-            "causal_set": sorted(int(j) for j in self.causal_set),
-            "causal_names": list(self.causal_names),
-            "accepted_sets": [sorted(int(j) for j in s) for s in self.accepted_sets],
-            "set_pvalues": [{"set": sorted(int(j) for j in s), "pvalue": _json_float(pv)}
-                            for s, pv in self.set_pvalues.items()],
-            "pvalues": {n: _json_float(v) for n, v in zip(self.feature_names, self.pvalues)},
-            "defining_sets": [sorted(int(j) for j in s) for s in self.defining_sets],
-            "defining_names": [list(names) for names in self.defining_names],
-            "defining_sets_complete": self.defining_sets_complete,
-            "preselected": None if self.preselected is None else list(self.preselected),
-            "model_rejected": self.model_rejected,
-            "n_sets_tested": self.n_sets_tested,
-            "notes": list(self.notes),
-        }
 
 
 def nonlinear_icp(
@@ -281,18 +97,18 @@ def nonlinear_icp(
         ``"residual_distribution"``: out-of-fold residuals of the regression of y on X_S
         (y minus its mean for the empty set), Levene test of the variances and Wilcoxon
         tests of each environment against the rest (see
-        [`residual_distribution_pvalue`][icp_rl.causal.nonlinear_tests.residual_distribution_pvalue]).
+        [`residual_distribution_pvalue`][icp_rl.causal.invariance.nonlinear.residual_distribution_pvalue]).
         ``"ks"``: Kolmogorov-Smirnov tests of the same residuals. ``"target_prediction"``: an F-test
         of whether the environment improves predictions of y on a held-out 20% of each
         environment
-        ([`target_prediction_pvalue`][icp_rl.causal.nonlinear_tests.target_prediction_pvalue]). A
-        callable ``f(residuals, environments) -> p`` gets the out-of-fold residuals and the
+        ([`target_prediction_pvalue`][icp_rl.causal.invariance.nonlinear.target_prediction_pvalue]).
+        A callable ``f(residuals, environments) -> p`` gets the out-of-fold residuals and the
         environment codes (ints 0..K-1), both in the canonical row order (see ``seed``).
         ``"prediction_gain"``: does adding the environment dummies to X_S improve the
         cross-fitted predictions by more than ``tolerance`` times the cross-validated
         error of the richest model (every candidate, the covariates and the environment:
         the regressor's approximation floor)
-        ([`prediction_gain_pvalue`][icp_rl.causal.nonlinear_tests.prediction_gain_pvalue])?
+        ([`prediction_gain_pvalue`][icp_rl.causal.invariance.nonlinear.prediction_gain_pvalue])?
         The test for deterministic simulators, where residuals are approximation error and
         the residual tests reject every set.
     regressor : scikit-learn regressor, optional
@@ -300,7 +116,7 @@ def nonlinear_icp(
         ``RandomForestRegressor(n_estimators=100, min_samples_leaf=5)``: no tuning,
         deterministic, single-threaded, and the forest of R's tests (its out-of-bag
         predictions become out-of-fold ones here); see
-        [`default_regressor`][icp_rl.causal.nonlinear_tests.default_regressor].
+        [`default_regressor`][icp_rl.causal.invariance.nonlinear.default_regressor].
     alpha : float, default 0.05
         Level of the invariance tests.
     max_set_size : int, optional
@@ -316,8 +132,8 @@ def nonlinear_icp(
     preselection : {"random_forest"}, optional
         When ``p > max_preselected``, search only the ``max_preselected`` columns with the
         largest random-forest impurity importance for y (R's ``varSelectionRF``, see
-        [`random_forest_importance`][icp_rl.causal.nonlinear_tests.random_forest_importance]); the
-        others get p-value 1 and ``preselected`` lists the kept columns.
+        [`random_forest_importance`][icp_rl.causal.invariance.nonlinear.random_forest_importance]);
+        the others get p-value 1 and ``preselected`` lists the kept columns.
     max_preselected : int, default 8
     n_folds : int, default 5
         Folds of the out-of-fold predictions (rows of every environment spread evenly), for
@@ -357,7 +173,7 @@ def nonlinear_icp(
     alpha = check_alpha(alpha)
     stop_if_empty = check_flag(stop_if_empty, "stop_if_empty")
     progress = check_flag(progress, "progress", allow_none=True)
-    test_spec = resolve_nonlinear_test(test)
+    test_spec = resolve_test(test, "nonlinear")
     given, data, cov = _canonical_data(X, y, environments, covariates)
     seed = check_int(seed, "seed", 0)
     if n_folds is not None and test_spec == "target_prediction":
@@ -386,11 +202,9 @@ def nonlinear_icp(
         )
     tester = _SetTester(data, cov, candidates, reg, test_spec, seed, n_folds, m,
                         float(tolerance))
-    walk = _walk(tester, candidates, p, m, total, alpha, stop_if_empty, progress)
+    walk = walk_one_by_one(tester, candidates, p, m, total, alpha, stop_if_empty, progress)
     return _result(walk, given, p, candidates, preselected, total, notes, alpha=alpha,
-                   test=test_spec if isinstance(test_spec, str) else (
-                       "callable:" + getattr(test_spec, "__name__", type(test_spec).__name__)),
-                   regressor=repr(reg), max_set_size=m)
+                   test=describe_test(test_spec), regressor=repr(reg), max_set_size=m)
 
 
 def _canonical_data(X: object, y: object, environments: object, covariates: object
@@ -470,67 +284,7 @@ class _SetTester:
         return callable_pvalue(test_spec, resid, data.codes)
 
 
-@dataclass
-class _Walk:
-    """What the search tested: per size, the sets, their p-values and the accepted ones;
-    the accepted sets as bit masks and their intersection."""
-
-    idx_levels: list[np.ndarray] = field(default_factory=list)
-    pv_levels: list[np.ndarray] = field(default_factory=list)
-    acc_levels: list[np.ndarray] = field(default_factory=list)
-    accepted: list[int] = field(default_factory=list)
-    inter: int = 0
-    n_tested: int = 0
-
-    def prunable(self, mask: int) -> bool:
-        """R's pruning: a set whose outcome cannot change the estimate or defining sets."""
-        if len(self.accepted) < 2:
-            return False
-        inter = self.inter
-        return bool((inter and mask & inter == inter)
-                    or (not inter and any(mask & a == a for a in self.accepted)))
-
-
-def _walk(pvalue_of: Callable[[np.ndarray], float], candidates: np.ndarray, p: int, m: int,
-          total: int, alpha: float, stop_if_empty: bool, progress: bool | None) -> _Walk:
-    """Test the sets of the candidates by size, one at a time."""
-    q = len(candidates)
-    dtype = _index_dtype(p)
-    walk = _Walk()
-    show = (total >= PROGRESS_THRESHOLD) if progress is None else bool(progress)
-    bar = tqdm(total=total, disable=not show_progress(show), unit="sets",
-               desc="nonlinear ICP",
-               file=sys.stderr, leave=False)
-    try:
-        for s in range(m + 1):
-            rows: list[np.ndarray] = []
-            pvs: list[float] = []
-            for chunk in combination_chunks(q, s, 256):
-                for combo in chunk:
-                    cols = candidates[combo.astype(np.intp)]
-                    mask = _mask(cols)
-                    bar.update(1)
-                    if stop_if_empty and walk.prunable(mask):
-                        continue
-                    pv = pvalue_of(cols)
-                    rows.append(cols)
-                    pvs.append(pv)
-                    if pv > alpha:
-                        walk.inter = mask if not walk.accepted else walk.inter & mask
-                        walk.accepted.append(mask)
-            if rows:
-                idx = np.array(rows, dtype=dtype).reshape(len(rows), s)
-                pv_arr = np.array(pvs)
-                walk.idx_levels.append(idx)
-                walk.pv_levels.append(pv_arr)
-                walk.acc_levels.append(idx[pv_arr > alpha])
-                walk.n_tested += len(rows)
-    finally:
-        bar.close()
-    return walk
-
-
-def _result(walk: _Walk, given: ValidatedData, p: int, candidates: np.ndarray,
+def _result(walk: OneByOneWalk, given: ValidatedData, p: int, candidates: np.ndarray,
             preselected: tuple[int, ...] | None, total: int, notes: list[str],
             **fields: Any) -> NonlinearICPResult:
     """The result of a finished walk: estimate, per-variable p-values, defining sets."""
@@ -541,7 +295,7 @@ def _result(walk: _Walk, given: ValidatedData, p: int, candidates: np.ndarray,
                      "outcome could not change the estimate or the defining sets; p-values of "
                      "variables outside the estimate are lower bounds")
     accepted = walk.accepted
-    causal = _members(walk.inter) if accepted else frozenset()
+    causal = from_mask(walk.inter) if accepted else frozenset()
     defining: tuple[frozenset, ...] = ()
     defining_complete = True
     if not accepted:
@@ -557,7 +311,7 @@ def _result(walk: _Walk, given: ValidatedData, p: int, candidates: np.ndarray,
                 notes.append("the empty set was accepted: no defining sets")
             else:
                 defining, defining_complete = minimal_hitting_sets(
-                    _members(a) for a in accepted)
+                    from_mask(a) for a in accepted)
                 if not defining_complete:
                     notes.append(f"defining-set search stopped after {MAX_HITTING_CANDIDATES:,}"
                                  " candidates; larger defining sets may be missing")

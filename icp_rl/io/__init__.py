@@ -1,14 +1,32 @@
-"""Reading tables too large for memory: Parquet in record batches, Dask per partition.
+"""Table inputs, recognised once and read in one pass: Parquet in record batches, Dask per
+partition, DataFrames in chunks, mappings ``{environment: table}`` member by member.
 
-Every source is reduced, in one pass, to per-environment moments of the columns that are
-needed ([`SourceMoments`][icp_rl.io.accumulate.SourceMoments]); the linear ICP tests run on those.
-pyarrow (the ``io`` extra) and dask (the ``dask`` extra) are imported only when a source
-of theirs is read.
+[`open_source`][icp_rl.io.kinds.open_source] recognises an input (the kinds and their order
+are in [`icp_rl.io.kinds`][icp_rl.io.kinds]) and returns a
+[`DataSource`][icp_rl.io.source.DataSource]: its column names, a description for messages,
+per-environment moments of named columns in one pass
+([`SourceMoments`][icp_rl.io.accumulate.SourceMoments]; the linear ICP tests run on those)
+and, where the data allow, its rows as a DataFrame. pyarrow (the ``io`` extra) and dask
+(the ``dask`` extra) are imported only when a source of theirs is read.
 """
 
 from .accumulate import SourceMoments
+from .dask_source import DaskSource
+from .frame_source import FrameSource
+from .kinds import (
+    SourceKind,
+    open_source,
+    recognise,
+    register_source_kind,
+    source_kinds,
+    unregister_source_kind,
+)
+from .mapping_source import MappingSource
 from .parquet import ParquetSource
-from .sources import column_names, is_table_source, source_moments
+from .source import DataSource
+from .sources import column_names, describe_source, is_table_source, source_moments
 
-__all__ = ["SourceMoments", "ParquetSource", "column_names", "is_table_source",
-           "source_moments"]
+__all__ = ["DataSource", "DaskSource", "FrameSource", "MappingSource", "ParquetSource",
+           "SourceKind", "SourceMoments", "column_names", "describe_source",
+           "is_table_source", "open_source", "recognise", "register_source_kind",
+           "source_kinds", "source_moments", "unregister_source_kind"]

@@ -19,10 +19,26 @@ from .._arrays import _all_finite, _label
 from ..causal.moments import EnvironmentMoments, MomentAccumulator, Moments
 from .frames import frame_block
 
-__all__ = ["LabelIndex", "Accumulation", "SourceMoments", "PartialMoments", "CHUNK_ROWS"]
+__all__ = ["LabelIndex", "Accumulation", "SourceMoments", "PartialMoments", "CHUNK_ROWS",
+           "FROM_COLUMN"]
 
 #: Rows per chunk when a source in memory (a DataFrame, a TransitionTable) is split.
 CHUNK_ROWS = 1 << 16
+
+
+class _FromColumn:
+    """The environment of every row is read from the environment column (the default)."""
+
+    def __repr__(self) -> str:
+        return "FROM_COLUMN"
+
+    def __reduce__(self) -> str:  # one object, also after pickling (Dask worker processes)
+        return "FROM_COLUMN"
+
+
+#: The ``label`` that says "read each row's environment from the environment column"; any
+#: other label is the one environment of every row (a member of a mapping of tables).
+FROM_COLUMN: Any = _FromColumn()
 
 
 class LabelIndex:
@@ -138,6 +154,13 @@ class Accumulation:
         stats = self.acc.result(len(self.labels.labels))
         return PartialMoments(list(self.labels.labels), list(stats.per_environment), self.rows)
 
+    def label_codes(self, label: Any, m: int, where: str, column: str) -> np.ndarray:
+        """``m`` codes of one environment ``label`` (a missing label is an error)."""
+        if pd.api.types.is_scalar(label) and pd.isna(label):
+            raise ValueError(f"{where}: column {column!r} has {m} missing environment "
+                             "label(s); give every transition one")
+        return np.full(m, self.labels.codes_of([label])[0], dtype=np.int64)
+
     def result(self, **accounting: int) -> SourceMoments:
         stats = self.acc.result(len(self.labels.labels))
         return SourceMoments(stats, self.columns, tuple(self.labels.labels),
@@ -164,9 +187,12 @@ def check_finite_block(Z: np.ndarray, columns: Sequence[str], where: str, offset
 
 def frame_moments(df: pd.DataFrame, columns: Sequence[str], environment: str,
                   where: str = "df", chunk_rows: int = CHUNK_ROWS,
-                  acc: Accumulation | None = None) -> Accumulation:
-    """Accumulate a pandas DataFrame's columns chunk by chunk (one chunk copied at a time)."""
-    missing = [c for c in [*columns, environment] if c not in df.columns]
+                  acc: Accumulation | None = None, *, label: Any = FROM_COLUMN
+                  ) -> Accumulation:
+    """Accumulate a pandas DataFrame's columns chunk by chunk (one chunk copied at a time);
+    every row's environment is ``label`` when one is given (no column is read then)."""
+    wanted = [*columns, environment] if label is FROM_COLUMN else list(columns)
+    missing = [c for c in wanted if c not in df.columns]
     if missing:
         raise ValueError(f"{where} has no column(s) {missing}; its columns are "
                          f"{list(map(str, df.columns))[:30]}")
@@ -174,8 +200,11 @@ def frame_moments(df: pd.DataFrame, columns: Sequence[str], environment: str,
     Z = np.empty((min(len(df), chunk_rows), len(columns)), order="F")
     for start in range(0, len(df), chunk_rows):
         part = df.iloc[start:start + chunk_rows]
-        codes = acc.labels.encode(part[environment].to_numpy(), where, environment)
-        codes, order = group_rows(codes)
+        if label is FROM_COLUMN:
+            codes = acc.labels.encode(part[environment].to_numpy(), where, environment)
+            codes, order = group_rows(codes)
+        else:
+            codes, order = acc.label_codes(label, len(part), where, environment), None
         block = frame_block(part, columns, where, order, Z[:len(part)])
         acc.add(block, codes, where, checked=True)
     return acc

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .accumulate import Accumulation, PartialMoments, SourceMoments, from_partial
+from .accumulate import FROM_COLUMN, Accumulation, PartialMoments, SourceMoments, from_partial
 
 __all__ = ["is_dask_collection", "dask_frame_moments", "dask_array_moments"]
 
@@ -37,11 +37,14 @@ def _dask():
 
 
 def partition_moments(part: pd.DataFrame, columns: Sequence[str], environment: str,
-                      index: int) -> PartialMoments:
-    """Moments of one partition (runs on a worker)."""
+                      index: int, label: Any = FROM_COLUMN, where: str = "partition"
+                      ) -> PartialMoments:
+    """Moments of one partition (runs on a worker); ``label``: the environment of every
+    row, when the partition has no environment column."""
     from .accumulate import frame_moments
 
-    acc = frame_moments(part, list(columns), environment, where=f"partition {index}")
+    acc = frame_moments(part, list(columns), environment, where=f"{where} {index}",
+                        label=label)
     return acc.partial()
 
 
@@ -76,9 +79,13 @@ def _tree(parts: list, delayed, split_every: int = 2):
     return parts[0]
 
 
-def dask_frame_moments(frame: Any, columns: Sequence[str], environment: str
-                       ) -> SourceMoments:
+def dask_frame_moments(frame: Any, columns: Sequence[str], environment: str, *,
+                       label: Any = FROM_COLUMN, name: str = "the Dask DataFrame",
+                       where: str = "partition") -> SourceMoments:
     """Per-environment moments of ``columns`` of a ``dask.dataframe.DataFrame``.
+
+    ``label``, when given, is the environment of every row (no environment column is read);
+    ``name`` and ``where`` name the frame and its partitions in messages.
 
     Examples
     --------
@@ -93,19 +100,21 @@ def dask_frame_moments(frame: Any, columns: Sequence[str], environment: str
     dask, delayed = _dask()
     columns = list(columns)
     names = list(map(str, frame.columns))
-    missing = [c for c in [*columns, environment] if c not in names]
+    read = [*columns, environment] if label is FROM_COLUMN else columns
+    missing = [c for c in read if c not in names]
     if missing:
-        raise ValueError(f"the Dask DataFrame has no column(s) {missing}; its columns are "
+        raise ValueError(f"{name} has no column(s) {missing}; its columns are "
                          f"{names[:30]}")
     dtypes = frame.dtypes
     for c in columns:
         if not (pd.api.types.is_numeric_dtype(dtypes[c]) or pd.api.types.is_bool_dtype(
                 dtypes[c])):
-            raise TypeError(f"the Dask DataFrame's column {c!r} must be numeric, got dtype "
+            raise TypeError(f"{name}'s column {c!r} must be numeric, got dtype "
                             f"{dtypes[c]}")
-    parts = frame[columns + [environment]].to_delayed()
+    parts = frame[read].to_delayed()
     task = delayed(partition_moments, pure=True)
-    tree = _tree([task(p, columns, environment, i) for i, p in enumerate(parts)], delayed)
+    tree = _tree([task(p, columns, environment, i, label, where)
+                  for i, p in enumerate(parts)], delayed)
     (total,) = dask.compute(tree)
     return from_partial(total, columns, partitions=len(parts))
 

@@ -4,6 +4,8 @@ Each file is read once, batch by batch (``pre_buffer`` off, so a whole row group
 buffered ahead); memory is bounded by the batch size, not the file size. Before any data
 is read every file's footer is checked: a file that is not Parquet, a missing column or a
 column whose type differs from the first file's is one error naming the file and column.
+Hive partition columns (``env=g8/part.parquet``, a Dataset's ``partitioning``) are
+columns whose value is fixed per file ([`icp_rl.io.partitions`][icp_rl.io.partitions]).
 """
 
 from __future__ import annotations
@@ -17,9 +19,12 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .accumulate import Accumulation, SourceMoments, group_rows
+from .accumulate import FROM_COLUMN, Accumulation, SourceMoments, group_rows
+from .partitions import NULL_PARTITION, Partitions, dataset_partitions, glob_base, hive_partitions
+from .source import DataSource
 
-__all__ = ["ParquetSource", "is_parquet_source", "parquet_moments", "DEFAULT_BATCH_ROWS"]
+__all__ = ["ParquetSource", "is_parquet_source", "is_parquet_path", "is_pyarrow_dataset",
+           "parquet_moments", "DEFAULT_BATCH_ROWS"]
 
 #: Rows per record batch: 2^16 rows of 23 float64 columns are about 12 MB.
 DEFAULT_BATCH_ROWS = 1 << 16
@@ -36,10 +41,13 @@ def _pyarrow():
     return pa, ds
 
 
-def is_parquet_source(obj: Any) -> bool:
-    """A path (str or Path) to a Parquet file, a directory, a glob, or a pyarrow Dataset."""
-    if type(obj).__module__.startswith("pyarrow") and hasattr(obj, "get_fragments"):
-        return True
+def is_pyarrow_dataset(obj: Any) -> bool:
+    """A ``pyarrow.dataset.Dataset`` (pyarrow is not imported)."""
+    return type(obj).__module__.startswith("pyarrow") and hasattr(obj, "get_fragments")
+
+
+def is_parquet_path(obj: Any) -> bool:
+    """A path (str or Path) to a Parquet file, a directory or a glob (nothing is read)."""
     if isinstance(obj, (str, os.PathLike)):
         text = os.fspath(obj)
         return (text.lower().endswith(_SUFFIXES) or bool(_GLOB & set(text))
@@ -47,7 +55,12 @@ def is_parquet_source(obj: Any) -> bool:
     return False
 
 
-class ParquetSource:
+def is_parquet_source(obj: Any) -> bool:
+    """A path (str or Path) to a Parquet file, a directory, a glob, or a pyarrow Dataset."""
+    return is_pyarrow_dataset(obj) or is_parquet_path(obj)
+
+
+class ParquetSource(DataSource):
     """The Parquet files of a path, directory, glob or pyarrow Dataset.
 
     Parameters
@@ -55,6 +68,12 @@ class ParquetSource:
     source : str, Path or pyarrow.dataset.Dataset
         A file, a directory (all ``*.parquet`` below it, sorted), a glob pattern
         (``"logs/*.parquet"``, sorted), or a Dataset (its fragments, in order).
+        Directories named ``key=value`` between a directory (or a glob's fixed part) and
+        its files are Hive partitions, and a Dataset's partitioning (``partitioning=
+        "hive"``) gives partition columns likewise: each file's value is the one of every
+        row of the file (a column of the files themselves takes precedence).
+    environment : str, optional
+        The column of environment labels (a partition column or a column of the files).
 
     Examples
     --------
@@ -66,26 +85,23 @@ class ParquetSource:
     >>> src = ParquetSource(os.path.join(folder, "*.parquet"))
     >>> len(src.files), src.column_names
     (2, ('x', 'e'))
+    >>> for env in ("g8", "h1"):                       # Hive: env=<label>/part.parquet
+    ...     os.makedirs(os.path.join(folder, "hive", f"env={env}"))
+    ...     pd.DataFrame({"x": [1.0, 2.0]}).to_parquet(
+    ...         os.path.join(folder, "hive", f"env={env}", "part.parquet"))
+    >>> hive = ParquetSource(os.path.join(folder, "hive"), environment="env")
+    >>> hive.column_names, hive.partition_columns, hive.moments(["x"]).labels
+    (('x', 'env'), ('env',), ('g8', 'h1'))
     """
 
-    def __init__(self, source: Any):
+    kind = "parquet"
+
+    def __init__(self, source: Any, *, environment: str | None = None):
+        super().__init__(environment=environment)
         pa, ds = _pyarrow()
         self.source = source
         if isinstance(source, (str, os.PathLike)):
-            text = os.fspath(source)
-            if _GLOB & set(text):
-                files = sorted(glob.glob(text, recursive=True))
-                if not files:
-                    raise ValueError(f"{text}: no files match this pattern")
-            elif os.path.isdir(text):
-                files = sorted(str(p) for p in Path(text).rglob("*")
-                               if p.is_file() and p.suffix.lower() in _SUFFIXES)
-                if not files:
-                    raise ValueError(f"{text}: the directory holds no .parquet files")
-            elif os.path.exists(text):
-                files = [text]
-            else:
-                raise FileNotFoundError(f"{text}: no such file or directory")
+            files, base = self._files(os.fspath(source))
             self.fragments = [(f, self._fragment(ds, f)) for f in files]
         elif hasattr(source, "get_fragments"):
             self.fragments = [(getattr(f, "path", f"fragment {i}"), f)
@@ -97,7 +113,32 @@ class ParquetSource:
                             f"pyarrow.dataset.Dataset, got {type(source).__name__}")
         self.files = [f for f, _ in self.fragments]
         self.schemas = [self._schema(f, frag) for f, frag in self.fragments]
-        self.column_names = tuple(self.schemas[0].names)
+        physical = tuple(self.schemas[0].names)
+        if isinstance(source, (str, os.PathLike)):
+            parts = hive_partitions(self.files, base) if base else Partitions.none(
+                len(self.files))
+        else:
+            parts = dataset_partitions(source, [frag for _, frag in self.fragments])
+        self.partitions = parts.without(physical)
+        self._columns = physical + self.partitions.columns
+
+    @staticmethod
+    def _files(text: str) -> tuple[list[str], str | None]:
+        """The files of a path, and the directory Hive partitions are relative to."""
+        if _GLOB & set(text):
+            files = sorted(glob.glob(text, recursive=True))
+            if not files:
+                raise ValueError(f"{text}: no files match this pattern")
+            return files, glob_base(text)
+        if os.path.isdir(text):
+            files = sorted(str(p) for p in Path(text).rglob("*")
+                           if p.is_file() and p.suffix.lower() in _SUFFIXES)
+            if not files:
+                raise ValueError(f"{text}: the directory holds no .parquet files")
+            return files, text
+        if os.path.exists(text):
+            return [text], None
+        raise FileNotFoundError(f"{text}: no such file or directory")
 
     @staticmethod
     def _fragment(ds, path: str):
@@ -113,21 +154,44 @@ class ParquetSource:
         except Exception as exc:
             raise ValueError(f"{path}: not a readable Parquet file ({exc})") from exc
 
+    @property
+    def column_names(self) -> tuple[str, ...]:
+        """The first file's columns, then the partition columns."""
+        return self._columns
+
+    @property
+    def partition_columns(self) -> tuple[str, ...]:
+        return self.partitions.columns
+
     def describe(self) -> str:
         src = self.source
         return os.fspath(src) if isinstance(src, (str, os.PathLike)) else "the pyarrow Dataset"
 
     def check(self, numeric: Sequence[str], other: Sequence[str] = ()) -> None:
-        """Every file has the columns, numeric ones numeric, and the first file's types."""
+        """Every file has the columns, numeric ones numeric, and the first file's types;
+        every file has a value of the partition columns asked for."""
         pa, _ = _pyarrow()
+        parts = self.partitions
+        for c in numeric:
+            kind = parts.types.get(c)
+            if kind is not None and not (pa.types.is_integer(kind) or pa.types.is_floating(
+                    kind) or pa.types.is_boolean(kind)):
+                raise TypeError(f"{self.describe()}: partition column {c!r} must be "
+                                f"numeric, got {kind}")
         first_file, first = self.files[0], self.schemas[0]
-        for path, schema in zip(self.files, self.schemas):
+        for path, schema, values in zip(self.files, self.schemas, parts.values):
             names = set(schema.names)
-            missing = [c for c in [*numeric, *other] if c not in names]
+            missing = [c for c in [*numeric, *other] if c not in names and c not in values]
             if missing:
                 raise ValueError(f"{path}: no column(s) {missing}; the file has columns "
                                  f"{schema.names[:30]}")
             for c in [*numeric, *other]:
+                if c in values:
+                    if values[c] is None:
+                        raise ValueError(f"{path}: the partition column {c!r} has no value "
+                                         "for this file (a missing key=value directory or "
+                                         f"{NULL_PARTITION}); give every file one")
+                    continue
                 kind = schema.field(c).type
                 if c in numeric and not (pa.types.is_integer(kind) or pa.types.is_floating(kind)
                                          or pa.types.is_boolean(kind)):
@@ -139,24 +203,51 @@ class ParquetSource:
 
     def batches(self, columns: Sequence[str], batch_rows: int = DEFAULT_BATCH_ROWS,
                 ) -> Iterator[tuple[str, Any]]:
-        """``(file, record batch)`` pairs, file by file, each row read once."""
+        """``(file, record batch)`` pairs of columns of the files, file by file, each row
+        read once."""
+        for i in range(len(self.fragments)):
+            yield from self.fragment_batches(i, columns, batch_rows)
+
+    def fragment_batches(self, i: int, columns: Sequence[str],
+                         batch_rows: int = DEFAULT_BATCH_ROWS) -> Iterator[tuple[str, Any]]:
+        """``(file, record batch)`` pairs of the ``i``-th file (columns of the file)."""
         _, ds = _pyarrow()
         options = ds.ParquetFragmentScanOptions(pre_buffer=False, use_buffered_stream=True,
                                                 buffer_size=1 << 20)
-        for path, fragment in self.fragments:
-            try:
-                yield from ((path, b) for b in fragment.to_batches(
-                    columns=list(columns), batch_size=int(batch_rows), batch_readahead=1,
-                    fragment_readahead=1, fragment_scan_options=options, use_threads=True))
-            except (OSError, ValueError) as exc:
-                raise ValueError(f"{path}: reading failed ({exc})") from exc
+        path, fragment = self.fragments[i]
+        try:
+            yield from ((path, b) for b in fragment.to_batches(
+                columns=list(columns), batch_size=int(batch_rows), batch_readahead=1,
+                fragment_readahead=1, fragment_scan_options=options, use_threads=True))
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"{path}: reading failed ({exc})") from exc
 
     def read_pandas(self, columns: Sequence[str]) -> pd.DataFrame:
-        """The columns of every file in one DataFrame (in memory)."""
+        """The columns of every file in one DataFrame (in memory); partition columns hold
+        each file's value."""
         self.check([], columns)
-        frames = [b.to_pandas() for _, b in self.batches(columns)]
+        fixed = [c for c in columns if c in self.partitions.columns]
+        if not fixed:
+            frames = [b.to_pandas() for _, b in self.batches(columns)]
+        else:
+            read = [c for c in columns if c not in fixed]
+            frames = []
+            for i, values in enumerate(self.partitions.values):
+                for _, b in self.fragment_batches(i, read):
+                    frame = b.to_pandas()
+                    frames.append(frame.assign(**{c: [values[c]] * len(frame)
+                                                  for c in fixed})[list(columns)])
         return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(
             columns=list(columns))
+
+    def source_moments(self, columns: list[str], environment: str, batch_rows: int | None,
+                       label: Any) -> SourceMoments:
+        return parquet_moments(self, columns, environment,
+                               batch_rows=batch_rows or DEFAULT_BATCH_ROWS, label=label)
+
+    def to_frame(self, columns: Sequence[str] | None = None) -> pd.DataFrame:
+        """The columns (default: all, partition columns included), read into memory."""
+        return self.read_pandas(list(self.column_names if columns is None else columns))
 
 
 def _numeric(column, name: str, where: str, offset: int) -> np.ndarray:
@@ -186,8 +277,12 @@ def _labels(column, name: str, where: str, acc: Accumulation) -> np.ndarray:
 
 
 def parquet_moments(source: Any, columns: Sequence[str], environment: str, *,
-                    batch_rows: int = DEFAULT_BATCH_ROWS) -> SourceMoments:
+                    batch_rows: int = DEFAULT_BATCH_ROWS, label: Any = FROM_COLUMN
+                    ) -> SourceMoments:
     """Per-environment moments of ``columns`` of a Parquet source, in one streamed pass.
+
+    Partition columns (Hive directories, a Dataset's partitioning) hold each file's value;
+    ``label``, when given, is the environment of every row (no environment column is read).
 
     Examples
     --------
@@ -201,29 +296,47 @@ def parquet_moments(source: Any, columns: Sequence[str], environment: str, *,
     """
     src = source if isinstance(source, ParquetSource) else ParquetSource(source)
     columns = list(columns)
-    src.check(columns, [environment])
+    src.check(columns, [environment] if label is FROM_COLUMN else [])
     acc = Accumulation(columns)
-    wanted = columns + [environment]
     Z = None
-    offsets: dict[str, int] = {}
-    for path, batch in src.batches(wanted, batch_rows):
-        m = batch.num_rows
-        offset = offsets.get(path, 0)
-        offsets[path] = offset + m
-        if not m:
-            continue
-        if Z is None or Z.shape[0] < m:
-            Z = np.empty((m, len(columns)), order="F")  # columns copied contiguously
-        block = Z[:m]
-        codes = _labels(batch.column(len(columns)), environment, path, acc)
-        codes, order = group_rows(codes)  # rows grouped by environment as they are copied
-        for j, name in enumerate(columns):
-            values = _numeric(batch.column(j), name, path, offset)
-            if order is None:
-                block[:, j] = values
-            elif values.dtype == np.float64:
-                np.take(values, order, out=block[:, j])
-            else:
-                block[:, j] = values[order]
-        acc.add(block, codes, path, checked=True)
+    for i, values in enumerate(src.partitions.values):
+        fixed = {c: values[c] for c in [*columns, environment] if c in values}
+        if label is not FROM_COLUMN:
+            fixed[environment] = label
+        read = [c for c in columns if c not in fixed] + (
+            [] if environment in fixed else [environment])
+        offset = 0
+        for path, batch in src.fragment_batches(i, read, batch_rows):
+            m = batch.num_rows
+            offset += m
+            if not m:
+                continue
+            if Z is None or Z.shape[0] < m:
+                Z = np.empty((m, len(columns)), order="F")  # columns copied contiguously
+            block = Z[:m]
+            if environment in fixed:
+                codes, order = acc.label_codes(fixed[environment], m, path, environment), None
+            else:  # rows grouped by environment as they are copied
+                codes, order = group_rows(_labels(batch.column(len(read) - 1), environment,
+                                                  path, acc))
+            _copy_columns(batch, columns, fixed, block, order, path, offset - m)
+            acc.add(block, codes, path, checked=True)
     return acc.result(files=len(src.files), batches=acc.chunks)
+
+
+def _copy_columns(batch: Any, columns: Sequence[str], fixed: dict[str, Any],
+                  block: np.ndarray, order: np.ndarray | None, path: str, offset: int) -> None:
+    """The batch's columns into ``block`` (rows in ``order``); fixed columns broadcast."""
+    k = 0
+    for j, name in enumerate(columns):
+        if name in fixed:
+            block[:, j] = fixed[name]
+            continue
+        values = _numeric(batch.column(k), name, path, offset)
+        k += 1
+        if order is None:
+            block[:, j] = values
+        elif values.dtype == np.float64:
+            np.take(values, order, out=block[:, j])
+        else:
+            block[:, j] = values[order]

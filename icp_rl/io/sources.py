@@ -1,8 +1,11 @@
-"""One entry point: the per-environment moments of named columns of a table source.
+"""Thin functions over [`open_source`][icp_rl.io.kinds.open_source], for the modules that
+ask one question of a table input: is it a table, its columns, its description, the
+per-environment moments of named columns.
 
 Table sources are a pandas DataFrame, a Parquet file / directory / glob, a
-``pyarrow.dataset.Dataset``, and a ``dask.dataframe.DataFrame``. Every source is read in
-one pass, chunk by chunk; pyarrow and dask are imported only for their sources.
+``pyarrow.dataset.Dataset``, a ``dask.dataframe.DataFrame`` and a mapping
+``{environment label: one of these}``; every source is read in one pass, chunk by chunk;
+pyarrow and dask are imported only for their sources.
 """
 
 from __future__ import annotations
@@ -10,51 +13,57 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-import pandas as pd
+from .accumulate import SourceMoments
+from .kinds import open_source, recognise
+from .source import DataSource, check_batch_rows
 
-from .accumulate import CHUNK_ROWS, SourceMoments, frame_moments
-from .dask_moments import dask_frame_moments, is_dask_collection
-from .parquet import DEFAULT_BATCH_ROWS, ParquetSource, is_parquet_source, parquet_moments
+__all__ = ["is_table_source", "column_names", "source_moments", "describe_source",
+           "open_source"]
 
-__all__ = ["is_table_source", "column_names", "source_moments", "describe_source"]
-
-TABLE_SOURCES = ("pandas DataFrame", "Parquet file, directory or glob (str or Path)",
-                 "pyarrow.dataset.Dataset", "dask.dataframe.DataFrame")
+#: The kinds that ``is_table_source`` reports: one table each (a mapping of tables is
+#: opened by ``open_source`` but not reported, because callers such as
+#: ``select_causal_state`` read ``{label: buffer}`` mappings themselves).
+SINGLE_TABLE_KINDS = ("dataframe", "parquet", "dataset", "dask")
 
 
 def is_table_source(obj: Any) -> bool:
-    """A DataFrame, Parquet path / Dataset, or Dask DataFrame (no import of either)."""
-    return isinstance(obj, pd.DataFrame) or is_parquet_source(obj) or (
-        is_dask_collection(obj) and hasattr(obj, "columns"))
+    """A DataFrame, Parquet path / Dataset, Dask DataFrame or open DataSource (nothing is
+    read, neither pyarrow nor dask imported).
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> is_table_source(pd.DataFrame()), is_table_source("logs/*.parquet"), is_table_source(3)
+    (True, True, False)
+    """
+    if isinstance(obj, DataSource):
+        return True
+    kind = recognise(obj, nested=False)
+    return kind is not None and kind.name in SINGLE_TABLE_KINDS
 
 
 def describe_source(obj: Any) -> str:
-    if isinstance(obj, pd.DataFrame):
-        return "the DataFrame"
-    if is_dask_collection(obj):
-        return "the Dask DataFrame"
-    if isinstance(obj, ParquetSource):
-        return obj.describe()
-    return str(obj) if is_parquet_source(obj) and not hasattr(obj, "get_fragments") \
-        else "the pyarrow Dataset"
+    """The source in words, for messages (``"the DataFrame"``, a path, ...).
 
-
-def open_source(obj: Any) -> Any:
-    """Parquet paths become a checked [`ParquetSource`][icp_rl.io.parquet.ParquetSource]; other
-    sources pass."""
-    if is_parquet_source(obj) and not isinstance(obj, ParquetSource):
-        return ParquetSource(obj)
-    if isinstance(obj, ParquetSource) or is_table_source(obj):
-        return obj
-    raise TypeError(f"cannot read a table from a {type(obj).__name__}; supported: "
-                    f"{', '.join(TABLE_SOURCES)}")
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> describe_source(pd.DataFrame({"x": [1.0]}))
+    'the DataFrame'
+    """
+    return open_source(obj).describe()
 
 
 def column_names(obj: Any) -> tuple[str, ...]:
-    obj = open_source(obj)
-    if isinstance(obj, ParquetSource):
-        return obj.column_names
-    return tuple(map(str, obj.columns))
+    """Every column of a table source (Hive partition columns included).
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> column_names({"a": pd.DataFrame({"x": [1.0]}), "b": pd.DataFrame({"x": [2.0]})})
+    ('x', 'environment')
+    """
+    return open_source(obj).column_names
 
 
 def source_moments(obj: Any, columns: Sequence[str], environment: str, *,
@@ -63,11 +72,12 @@ def source_moments(obj: Any, columns: Sequence[str], environment: str, *,
 
     Parameters
     ----------
-    obj : DataFrame, Parquet path / glob / directory, pyarrow Dataset or Dask DataFrame
+    obj : DataFrame, Parquet path / glob / directory, pyarrow Dataset, Dask DataFrame,
+        mapping ``{environment label: one of these}`` or DataSource
     columns : sequence of str
         Numeric columns.
     environment : str
-        The column of environment labels.
+        The column of environment labels (of a mapping: the name its keys take).
     batch_rows : int, optional
         Rows per chunk (Parquet record batches, DataFrame slices).
 
@@ -79,13 +89,6 @@ def source_moments(obj: Any, columns: Sequence[str], environment: str, *,
     >>> s.labels, s.moments.sizes.tolist(), [float(m.mean[0]) for m in s.moments.per_environment]
     (('a', 'b'), [2, 2], [0.5, 2.5])
     """
-    if batch_rows is not None and (isinstance(batch_rows, bool) or int(batch_rows) < 1):
-        raise ValueError(f"batch_rows must be a positive integer, got {batch_rows!r}")
-    obj = open_source(obj)
-    if isinstance(obj, ParquetSource):
-        return parquet_moments(obj, columns, environment,
-                               batch_rows=batch_rows or DEFAULT_BATCH_ROWS)
-    if is_dask_collection(obj):
-        return dask_frame_moments(obj, columns, environment)
-    acc = frame_moments(obj, columns, environment, chunk_rows=batch_rows or CHUNK_ROWS)
-    return acc.result(batches=acc.chunks)
+    check_batch_rows(batch_rows)
+    src = obj if isinstance(obj, DataSource) else open_source(obj, environment=environment)
+    return src.moments(columns, environment=environment, batch_rows=batch_rows)

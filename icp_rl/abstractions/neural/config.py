@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ...causal.result import json_label
+from ...causal.results.icp import json_label
 from ...rl.transitions import TransitionTable
 from ..linear_misa import as_environment_table
 

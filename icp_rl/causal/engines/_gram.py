@@ -9,7 +9,7 @@ The Gram-matrix fit is fast but loses digits on ill-conditioned sets. Each fit c
 estimate of its relative error (from the smallest Cholesky pivot, i.e. the condition
 number of the scaled Gram block, and from the cancellation in its residual sum of
 squares); sets above ``REFIT_TOLERANCE`` are refitted from triangular factors of the
-rows (``icp_rl.causal._row_factors``) when the rows are at hand, which gives the answer
+rows (``icp_rl.causal.engines._row_factors``) when the rows are at hand, which gives the answer
 of a plain QR fit on the rows. Without rows they are reported as ill-conditioned.
 """
 
@@ -20,6 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .. import _kernels
 from .._linalg import (
     ALIAS_TOLERANCE,
     backward_solve,
@@ -28,7 +29,6 @@ from .._linalg import (
     inverse_diagonal,
 )
 from ..moments import EnvironmentMoments
-from . import _kernels
 from ._row_factors import RowFactors, factor_fit
 
 __all__ = ["LinearEngine", "PooledFit", "PaddedStatistics", "pad_sets", "REFIT_TOLERANCE",
@@ -243,7 +243,7 @@ class LinearEngine:
         """Pooled fits and per-environment residual means and sums of squares (B, K).
 
         Batches run in the compiled kernels once they are loaded
-        (``icp_rl.causal.glm_icp._kernels``); the numpy path is the reference.
+        (``icp_rl.causal._kernels``); the numpy path is the reference.
         """
         if not idx.shape[1] or not _kernels.active():
             fit = self.pooled_fit(idx)

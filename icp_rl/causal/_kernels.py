@@ -1,6 +1,6 @@
 """Compiled per-set kernels of the Gram-matrix engine (optional: needs numba).
 
-The numpy engine (``icp_rl.causal._engine``, ``icp_rl.causal._linalg``) vectorises
+The numpy engine (``icp_rl.causal.engines._gram``, ``icp_rl.causal._linalg``) vectorises
 over stacks of small matrices; most of its time goes to temporaries, gathers and casts,
 not arithmetic. These kernels do the same arithmetic set by set in compiled loops: the
 in-order Cholesky of the scaled Gram block with R's aliasing rule, the forward and
@@ -219,7 +219,7 @@ class ScreenedCandidates(NamedTuple):
 def screen_candidates(means: np.ndarray, ss: np.ndarray, sizes: np.ndarray,
                       min_df: float) -> ScreenedCandidates:
     """The approximate test's screening in one compiled pass (the candidates that
-    ``invariance_tests.approximate_pvalues`` with ``screen=True`` evaluates exactly)."""
+    ``invariance.linear.approximate_pvalues`` with ``screen=True`` evaluates exactly)."""
     B, K = means.shape
     parallel = B >= PARALLEL_MIN
     n_chunks = _n_chunks(B) if parallel else 1

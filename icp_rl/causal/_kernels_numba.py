@@ -1,4 +1,4 @@
-"""The numba-compiled kernels behind ``icp_rl.causal.glm_icp._kernels`` (imported on first use,
+"""The numba-compiled kernels behind ``icp_rl.causal._kernels`` (imported on first use,
 so that ``import icp_rl`` never pays for numba). Module-level functions, so that numba
 caches their machine code on disk.
 
@@ -249,7 +249,7 @@ def _constants(nk, n):
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def _screen_range(means, ss, nk, min_df, lo, hi, qmin, t_set, t_df, t_arg, f_set, f_d1,
                   f_d2, f_ratio, f_upper, counts, c):
-    """The screening step of ``invariance_tests.approximate_pvalues`` in one pass per set:
+    """The screening step of ``invariance.linear.approximate_pvalues`` in one pass per set:
     the statistics within the margin of the most extreme one (on the normal scale) become
     candidates for an exact tail, written compactly from position ``lo * K`` on (set,
     degrees of freedom, argument; the F test's tail side), their numbers to

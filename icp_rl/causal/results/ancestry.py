@@ -7,8 +7,8 @@ from typing import Any
 
 import numpy as np
 
-from ._subsets import SetPValues
-from .result import EnvironmentSummary, ICPResult, _json_float
+from ..search.sets import SetPValues
+from .icp import EnvironmentSummary, ICPResult, _json_float
 
 __all__ = ["IASResult"]
 
@@ -44,7 +44,7 @@ class IASResult:
     searched : tuple of int or None
         The columns searched when restricted by ``candidates``; None for all.
     icp_result : ICPResult
-        [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp] at ``level`` on the same p-values
+        [`icp_rl.icp`][icp_rl.causal.icp] at ``level`` on the same p-values
         (its estimate is a subset of ``ancestors`` whenever ``empty_set_rejected``).
     """
 

@@ -7,9 +7,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .._subsets import SetList, SetPValues, _index_dtype
 from ..moments import EnvironmentMoments
-from ..result import ICPResult, SetCoefficients
+from ..results.icp import ICPResult, SetCoefficients
+from ..search.sets import SetList, SetPValues, _index_dtype
 
 __all__ = ["resolve_candidates", "restrict_moments", "expand_result"]
 

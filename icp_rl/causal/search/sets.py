@@ -1,4 +1,8 @@
-"""Enumeration of candidate sets and a compact store of their p-values."""
+"""Enumeration of candidate sets and a compact store of their p-values.
+
+The ground floor of the search (it imports nothing from ``icp_rl.causal``): the result
+objects keep their sets and p-values in ``SetPValues`` and ``SetList``, and every walk
+draws its chunks of sets from ``combination_chunks``."""
 
 from __future__ import annotations
 

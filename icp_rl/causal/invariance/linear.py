@@ -2,9 +2,13 @@
 
 Each function takes statistics for a batch of ``B`` sets and returns ``B`` p-values for the
 null hypothesis that the conditional distribution of y given X_S is the same in every
-environment. The statistics come from
-[`LinearEngine`][icp_rl.causal.glm_icp._engine.LinearEngine], so no function here touches the
-rows except [`callable_pvalues`][icp_rl.causal.glm_icp.invariance_tests.callable_pvalues].
+environment: the approximate test (Welch's t-test of the residual means and the F-test of
+their variances, each environment against the rest) and the exact test (Chow's prediction
+test of each environment against the fit on the other rows). The statistics come from
+the Gram-matrix engine (``icp_rl.causal.engines._gram.LinearEngine``), so no function here
+touches the rows except
+[`callable_pvalues`][icp_rl.causal.invariance.linear.callable_pvalues]. The names that
+``test=`` accepts are resolved by [`registry`][icp_rl.causal.invariance.registry].
 """
 
 from __future__ import annotations
@@ -14,40 +18,15 @@ from collections.abc import Callable
 import numpy as np
 from scipy import special
 
-from . import _kernels
+from .. import _kernels
 
 __all__ = [
-    "TEST_NAMES",
     "approximate_pvalues",
     "exact_pvalues",
     "callable_pvalues",
     "welch_pvalues",
     "variance_ratio_pvalues",
-    "resolve_test",
 ]
-
-#: Valid names for the ``test`` argument (plus any callable ``f(r_in, r_out) -> p``).
-TEST_NAMES = ("approximate", "normal", "exact", "robust")
-
-
-def resolve_test(test: object) -> str | Callable:
-    """Return the canonical test name (or the callable); raise on unknown names."""
-    if callable(test):
-        return test
-    if not isinstance(test, str):
-        raise TypeError(
-            f"test must be one of {list(TEST_NAMES)} or a callable f(residuals_in, "
-            f"residuals_out) -> p-value, got {type(test).__name__}"
-        )
-    key = test.lower()
-    if key in ("approximate", "normal"):
-        return "approximate"
-    if key in ("exact", "robust"):
-        return key
-    raise ValueError(
-        f"unknown test {test!r}; valid tests are {list(TEST_NAMES)} or a callable "
-        "f(residuals_in, residuals_out) -> p-value"
-    )
 
 
 def welch_pvalues(m1, v1, n1, m2, v2, n2) -> np.ndarray:

@@ -4,17 +4,21 @@ Each test returns one p-value for the null hypothesis that the conditional distr
 y given X_S is the same in every environment, from a flexible regression of y on X_S.
 Environments are integer codes ``0..K-1``; "rest" means all rows outside environment k.
 
-* [`residual_distribution_pvalue`][icp_rl.causal.nonlinear_tests.residual_distribution_pvalue] (R's
-  ``InvariantResidualDistributionTest`` with ``leveneAndWilcoxResidualDistributions``) and
-  [`ks_pvalue`][icp_rl.causal.nonlinear_tests.ks_pvalue] (its ``ksResidualDistributions`` variant)
-  compare the distributions of out-of-fold residuals.
-* [`target_prediction_pvalue`][icp_rl.causal.nonlinear_tests.target_prediction_pvalue] (R's
-  ``InvariantTargetPrediction`` with ``fTestTargetY``) asks whether adding the environment improves
-  held-out predictions.
-* [`prediction_gain_pvalue`][icp_rl.causal.nonlinear_tests.prediction_gain_pvalue] asks whether
-  adding columns (the environment, for the invariance test) improves *cross-fitted* predictions
-  by more than a tolerance relative to the regressor's own cross-validated error: the test for
-  deterministic simulators, whose residuals are approximation error (see its docstring).
+* [`residual_distribution_pvalue`][icp_rl.causal.invariance.nonlinear.residual_distribution_pvalue]
+  (R's ``InvariantResidualDistributionTest`` with ``leveneAndWilcoxResidualDistributions``)
+  and [`ks_pvalue`][icp_rl.causal.invariance.nonlinear.ks_pvalue] (its
+  ``ksResidualDistributions`` variant) compare the distributions of out-of-fold residuals.
+* [`target_prediction_pvalue`][icp_rl.causal.invariance.nonlinear.target_prediction_pvalue]
+  (R's ``InvariantTargetPrediction`` with ``fTestTargetY``) asks whether adding the
+  environment improves held-out predictions.
+* [`prediction_gain_pvalue`][icp_rl.causal.invariance.nonlinear.prediction_gain_pvalue] asks
+  whether adding columns (the environment, for the invariance test) improves *cross-fitted*
+  predictions by more than a tolerance relative to the regressor's own cross-validated error:
+  the test for deterministic simulators, whose residuals are approximation error (see its
+  docstring).
+
+The names ``test=`` accepts are resolved by [`registry`][icp_rl.causal.invariance.registry];
+the regressor is checked (and defaulted, ``default_regressor``) by ``icp_rl.causal._validation``.
 """
 
 from __future__ import annotations
@@ -23,21 +27,15 @@ import math
 import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from numbers import Integral
-from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import stats
 
-from ._validation import ValidatedData
-
-if TYPE_CHECKING:
-    from sklearn.ensemble import RandomForestRegressor
+from .._validation import ValidatedData, default_regressor
 
 # scikit-learn is imported where it is used, not at ``import icp_rl`` (it costs ~0.5 s).
 
 __all__ = [
-    "TEST_NAMES",
     "canonical_rows",
     "default_regressor",
     "environment_folds",
@@ -48,12 +46,8 @@ __all__ = [
     "relevance_pvalues",
     "random_forest_importance",
     "residual_distribution_pvalue",
-    "resolve_nonlinear_test",
     "target_prediction_pvalue",
 ]
-
-#: Valid names for ``test`` (plus any callable ``f(residuals, environments) -> p``).
-TEST_NAMES = ("residual_distribution", "ks", "target_prediction", "prediction_gain")
 
 #: Default tolerance of the prediction-gain test: gains below this fraction of the
 #: cross-validated error with the extra columns count as none.
@@ -61,59 +55,6 @@ GAIN_TOLERANCE = 0.1
 
 #: Share of each environment's rows held out by the target-prediction test (R: 0.2).
 TEST_FRACTION = 0.2
-
-
-def resolve_nonlinear_test(test: object) -> str | Callable:
-    """Return the canonical test name (or the callable); raise on unknown names."""
-    if callable(test):
-        return test
-    if not isinstance(test, str):
-        raise TypeError(
-            f"test must be one of {list(TEST_NAMES)} or a callable f(residuals, "
-            f"environments) -> p-value, got {type(test).__name__}"
-        )
-    key = test.lower().replace("-", "_")
-    if key in TEST_NAMES:
-        return key
-    raise ValueError(
-        f"unknown test {test!r}; valid tests are {list(TEST_NAMES)} or a callable "
-        "f(residuals, environments) -> p-value"
-    )
-
-
-def default_regressor(seed: int = 0) -> RandomForestRegressor:
-    """The default regressor: ``RandomForestRegressor(n_estimators=100, min_samples_leaf=5)``.
-
-    A random forest needs no tuning or scaling, is deterministic given ``seed``, runs
-    single-threaded (no OpenMP pool to oversubscribe on a shared machine) and is the forest
-    option of R's tests (``nodesize = 5``).
-
-    Examples
-    --------
-    >>> default_regressor(3).get_params()["min_samples_leaf"]
-    5
-    """
-    from sklearn.ensemble import RandomForestRegressor
-
-    return RandomForestRegressor(n_estimators=100, min_samples_leaf=5, random_state=seed)
-
-
-def check_regressor(regressor: object, seed: int) -> object:
-    """The regressor to clone for every fit (the default when ``regressor`` is None)."""
-    if regressor is None:
-        return default_regressor(seed)
-    if isinstance(regressor, type):
-        raise TypeError(
-            f"regressor must be an estimator instance, got the class {regressor.__name__}; "
-            f"pass {regressor.__name__}()"
-        )
-    if not (hasattr(regressor, "fit") and hasattr(regressor, "predict")
-            and hasattr(regressor, "get_params")):
-        raise TypeError(
-            "regressor must be a scikit-learn style regressor with fit, predict and "
-            f"get_params (e.g. RandomForestRegressor()), got {type(regressor).__name__}"
-        )
-    return regressor
 
 
 def fresh_regressor(regressor: object, seed: int) -> object:
@@ -125,15 +66,6 @@ def fresh_regressor(regressor: object, seed: int) -> object:
     if "random_state" in params and params["random_state"] is None:
         est.set_params(random_state=seed)
     return est
-
-
-def check_int(value: object, name: str, minimum: int) -> int:
-    """``value`` as an int >= ``minimum`` (bools are rejected)."""
-    if isinstance(value, bool) or not isinstance(value, Integral):
-        raise TypeError(f"{name} must be an integer, got {type(value).__name__}")
-    if value < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {value}")
-    return int(value)
 
 
 def _label_key(label: object) -> tuple[str, str]:
@@ -256,8 +188,9 @@ def ks_pvalue(residuals: np.ndarray, codes: np.ndarray) -> float:
     """``min(1, c min_k p_KS(k vs rest))``: two-sample Kolmogorov-Smirnov tests.
 
     As in
-    [`residual_distribution_pvalue`][icp_rl.causal.nonlinear_tests.residual_distribution_pvalue], 2
-    environments give one comparison (c = 1), K > 2 environments give K comparisons and c = K.
+    [`residual_distribution_pvalue`][icp_rl.causal.invariance.nonlinear.residual_distribution_pvalue],
+    2 environments give one comparison (c = 1), K > 2 environments give K comparisons and
+    c = K.
 
     Examples
     --------
@@ -436,7 +369,7 @@ def relevance_pvalues(X: np.ndarray, y: np.ndarray, codes: np.ndarray, regressor
                       tolerance: float = GAIN_TOLERANCE) -> np.ndarray:
     """Per column j of X: does x_j improve the cross-fitted prediction of y from all the
     other columns, the covariates and the environment dummies (a leave-one-covariate-out
-    [`prediction_gain_pvalue`][icp_rl.causal.nonlinear_tests.prediction_gain_pvalue])?
+    [`prediction_gain_pvalue`][icp_rl.causal.invariance.nonlinear.prediction_gain_pvalue])?
 
     The nonlinear counterpart of a regression with environment-specific coefficients: the
     environment dummies let the fit differ between environments, and a column counts as

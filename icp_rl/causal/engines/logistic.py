@@ -34,7 +34,6 @@ import pandas as pd
 from scipy import special
 
 from .._linalg import backward_solve, batched_cholesky, forward_solve, inverse_diagonal
-from .._subsets import combination_chunks, count_subsets
 from .._validation import (
     ValidatedData,
     check_alpha,
@@ -42,10 +41,12 @@ from .._validation import (
     check_max_set_size,
     validate_icp_data,
 )
+from ..invariance.linear import callable_pvalues, welch_pvalues
+from ..invariance.registry import resolve_test
 from ..moments import power_of_two_scale
-from ..result import ICPResult
-from .invariance_tests import callable_pvalues, welch_pvalues
-from .search import (
+from ..results.icp import ICPResult
+from ..search.sets import combination_chunks, count_subsets
+from ..search.walk import (
     MAX_EXHAUSTIVE_SETS,
     AcceptedSets,
     assemble_result,
@@ -248,21 +249,6 @@ def _bootstrap_env_pvalues(resid: np.ndarray, onehot: np.ndarray,
     return np.minimum(p, 1.0)
 
 
-def _resolve_test(test: object) -> str | Callable:
-    if callable(test):
-        return test
-    if isinstance(test, str):
-        key = test.lower()
-        if key in ("approximate", "normal"):
-            return "approximate"
-        if key == "bootstrap":
-            return "bootstrap"
-    raise ValueError(
-        f"unknown test {test!r} for a binary target; valid tests are 'approximate' (alias "
-        "'normal'), 'bootstrap' or a callable f(residuals_in, residuals_out) -> p-value"
-    )
-
-
 def _binary_response(y: object) -> tuple[object, tuple]:
     """0/1 coding of a two-valued y (1 = the larger value / second factor level)."""
     if isinstance(y, pd.DataFrame) and y.shape[1] == 1:
@@ -320,7 +306,7 @@ def classification_icp(
     Every subset S of the predictors (up to ``max_set_size`` members, the empty set
     included) is tested for invariance of the logistic model of y on X_S across the
     environments; the estimated causal set is the intersection of the accepted sets. The
-    result has the same form and meaning as that of [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp].
+    result has the same form and meaning as that of [`icp_rl.icp`][icp_rl.causal.icp].
 
     Parameters
     ----------
@@ -376,7 +362,7 @@ def classification_icp(
     alpha = check_alpha(alpha)
     stop_if_empty = check_flag(stop_if_empty, "stop_if_empty")
     progress = check_flag(progress, "progress", allow_none=True)
-    test_spec = _resolve_test(test)
+    test_spec = resolve_test(test, "logistic")
     gof_value = max(0.01, alpha) if gof is None else check_alpha(gof, "gof")
     if test_spec == "bootstrap" and (isinstance(n_bootstrap, bool) or not isinstance(
             n_bootstrap, Integral) or n_bootstrap < 2):

@@ -5,7 +5,7 @@ Two plain statistics, both computed from
 of ``Z = [X, y]`` (the last column is the response), so they need one pass over the rows
 and merge across chunks like the ICP engine's statistics:
 
-* [coefficient test][icp_rl.causal.regression_tests.environment_coefficient_pvalues]
+* [coefficient test][icp_rl.causal.invariance.regression.environment_coefficient_pvalues]
   (``environment_coefficient_pvalues``): a regression with **environment-specific
   coefficients and noise variances** (one OLS fit with intercept per environment); for every
   regressor j, the test of "its coefficient is 0 in every environment". The per-environment
@@ -13,9 +13,9 @@ and merge across chunks like the ICP engine's statistics:
   quantile and their sum is referred to chi-square(k_j), k_j the number of environments in
   which j is estimable. A regressor that is constant or aliased within an environment gives
   that environment no evidence (p = 1 if it is nowhere estimable).
-* [`nested_f_test_from_moments`][icp_rl.causal.regression_tests.nested_f_test_from_moments]: the
-  pooled F-test, with environment intercepts, of
-  whether the columns ``tested`` add anything to the columns ``kept``.
+* [`nested_f_test_from_moments`][icp_rl.causal.invariance.regression.nested_f_test_from_moments]:
+  the pooled F-test, with environment intercepts, of whether the columns ``tested`` add
+  anything to the columns ``kept``.
 
 Exact fits (residual sum of squares below ``EXACT_FIT * total sum of squares``, for example
 a deterministic simulator and a correct linear model) have no noise to test against: a
@@ -32,8 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-from ._validation import encode_environments
-from .moments import EnvironmentMoments, Moments
+from .._validation import encode_environments
+from ..moments import EnvironmentMoments, Moments
 
 __all__ = ["EXACT_FIT", "EXACT_FIT_EFFECT", "FTestResult", "environment_coefficient_pvalues",
            "environment_coefficient_test", "nested_f_test", "nested_f_test_from_moments"]
@@ -154,7 +154,7 @@ def environment_coefficient_pvalues(moments: EnvironmentMoments,
 def environment_coefficient_test(X: object, y: object, environments: object,
                                  covariates: object = None) -> np.ndarray:
     """Row-based front end of
-    [`environment_coefficient_pvalues`][icp_rl.causal.regression_tests.environment_coefficient_pvalues].
+    [`environment_coefficient_pvalues`][icp_rl.causal.invariance.regression.environment_coefficient_pvalues].
 
     ``covariates`` enter every fit but are not tested; returns one p-value per column of X.
 
@@ -244,7 +244,7 @@ def nested_f_test_from_moments(moments: EnvironmentMoments, kept: Sequence[int],
 def nested_f_test(X_kept: object, X_tested: object, y: object,
                   environments: object) -> FTestResult:
     """Row-based front end of
-    [`nested_f_test_from_moments`][icp_rl.causal.regression_tests.nested_f_test_from_moments].
+    [`nested_f_test_from_moments`][icp_rl.causal.invariance.regression.nested_f_test_from_moments].
 
     Examples
     --------

@@ -1,11 +1,11 @@
 """The subset search that the linear and the logistic ICP share.
 
 Both engines walk the subsets of the predictors by size in chunks
-([`walk_subsets`][icp_rl.causal.glm_icp.search.walk_subsets]); each chunk's p-values come from
-the engine, its accepted sets go to an [`AcceptedSets`][icp_rl.causal.glm_icp.search.AcceptedSets]
+([`walk_subsets`][icp_rl.causal.search.walk.walk_subsets]); each chunk's p-values come from
+the engine, its accepted sets go to an [`AcceptedSets`][icp_rl.causal.search.walk.AcceptedSets]
 (intersection, interval hull, coefficients) and
-[`assemble_result`][icp_rl.causal.glm_icp.search.assemble_result] turns both into an
-[`ICPResult`][icp_rl.causal.result.ICPResult]. This module belongs to neither engine: both import
+[`assemble_result`][icp_rl.causal.search.walk.assemble_result] turns both into an
+[`ICPResult`][icp_rl.causal.ICPResult]. This module belongs to neither engine: both import
 it and it imports neither.
 """
 
@@ -20,9 +20,9 @@ from scipy import special
 from tqdm.auto import tqdm
 
 from ..._progress import show_progress
-from .._subsets import SetList, SetPValues
-from ..result import EnvironmentSummary, ICPResult, SetCoefficients
-from . import _kernels
+from .. import _kernels
+from ..results.icp import EnvironmentSummary, ICPResult, SetCoefficients
+from .sets import SetList, SetPValues
 
 __all__ = ["MAX_EXHAUSTIVE_SETS", "PROGRESS_THRESHOLD", "AcceptedSets", "SearchLog",
            "assemble_result", "progress_bar", "describe_test", "walk_subsets"]
@@ -255,7 +255,7 @@ def assemble_result(store: SetPValues, accepted: AcceptedSets, alpha: float, gof
                     test_name: str, m: int, complete: bool, feature_names: Sequence[str],
                     labels: Sequence, sizes: np.ndarray,
                     max_excluding: np.ndarray | None = None) -> ICPResult:
-    """The [`ICPResult`][icp_rl.causal.result.ICPResult] of a finished search
+    """The [`ICPResult`][icp_rl.causal.ICPResult] of a finished search
     (``max_excluding``: the per-variable p-values, if the search computed them; else
     they come from the store, compiled once the kernels are loaded)."""
     p = len(feature_names)

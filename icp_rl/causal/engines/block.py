@@ -4,7 +4,7 @@ When the moments of all columns of a table (say a transition's state, actions, r
 and next state) are computed once, every ICP call - any response, any predictors, any
 always-included covariates - runs from a sub-block of them without touching the rows
 again. Tests that need the rows (a callable ``test``, ``preselection="stability"``) are
-not available here; use [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp] on the rows for those.
+not available here; use [`icp_rl.icp`][icp_rl.causal.icp] on the rows for those.
 """
 
 from __future__ import annotations
@@ -15,11 +15,11 @@ from numbers import Integral
 import numpy as np
 
 from .._validation import check_alpha, check_environment_sizes, check_max_set_size
+from ..invariance.registry import resolve_test
 from ..moments import EnvironmentMoments
 from ..preselection import PRESELECTION_METHODS, preselect
-from ..result import ICPResult
+from ..results.icp import ICPResult
 from ._restrict import expand_result, resolve_candidates
-from .invariance_tests import resolve_test
 from .linear import icp_from_moments
 
 __all__ = ["icp_from_block", "MIN_ROWS_PER_ENVIRONMENT"]
@@ -49,7 +49,7 @@ def icp_from_block(
 ) -> ICPResult:
     """ICP of column ``response`` on columns ``predictors`` of the moments' columns.
 
-    Checks what [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp] checks on rows, from the moments: at
+    Checks what [`icp_rl.icp`][icp_rl.causal.icp] checks on rows, from the moments: at
     least two
     environments with at least three rows each, a response that varies, finite values.
 
@@ -70,7 +70,7 @@ def icp_from_block(
         Used in error messages.
     alpha, test, max_set_size, gof, stop_if_empty, progress, candidates, preselection,
     max_preselected
-        As in [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp]; ``test`` is ``"approximate"`` or
+        As in [`icp_rl.icp`][icp_rl.causal.icp]; ``test`` is ``"approximate"`` or
         ``"exact"`` and
         ``preselection`` ``"lasso"`` or ``"boosting"`` (the others need the rows).
     rows : callable, optional

@@ -1,4 +1,6 @@
-"""Result objects of invariant causal prediction."""
+"""The result of linear and logistic ICP: ``ICPResult``, ``SetCoefficients``,
+``EnvironmentSummary``, and the JSON helpers (``json_label``, ``_json_float``) that every
+result object uses."""
 
 from __future__ import annotations
 
@@ -8,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from ._subsets import SetList, SetPValues
+from ..search.sets import SetList, SetPValues
 
 __all__ = ["ICPResult", "SetCoefficients", "EnvironmentSummary"]
 
@@ -65,7 +67,7 @@ class SetCoefficients:
     Examples
     --------
     >>> import numpy as np
-    >>> from icp_rl.causal._subsets import SetList
+    >>> from icp_rl.causal.search.sets import SetList
     >>> idx = np.array([[0], [1]], dtype=np.int8)
     >>> c = SetCoefficients.from_levels(SetList([idx]), 2, [np.array([[2.0], [3.0]])],
     ...                                 [np.array([[0.1], [0.2]])], np.array([0.0, 1.0]))
@@ -159,7 +161,7 @@ class SetCoefficients:
 
 @dataclass(frozen=True)
 class ICPResult:
-    """Outcome of [`icp_rl.icp`][icp_rl.causal.glm_icp.front.icp].
+    """Outcome of [`icp_rl.icp`][icp_rl.causal.icp].
 
     Attributes
     ----------
@@ -272,7 +274,7 @@ class ICPResult:
 
         Columns: ``pvalue``, ``lower`` and ``upper`` (the confidence interval, NaN when the
         model is rejected), ``maximin`` and ``causal`` (in the estimated causal set).
-        [`to_frame`][icp_rl.causal.result.ICPResult.to_frame] is the same table.
+        [`to_frame`][icp_rl.causal.ICPResult.to_frame] is the same table.
 
         Examples
         --------
@@ -299,7 +301,7 @@ class ICPResult:
         return frame
 
     def to_frame(self):
-        """Same as [`summary_frame`][icp_rl.causal.result.ICPResult.summary_frame]."""
+        """Same as [`summary_frame`][icp_rl.causal.ICPResult.summary_frame]."""
         return self.summary_frame()
 
     def plot(self, ax=None, path: str | None = None):
@@ -307,7 +309,7 @@ class ICPResult:
 
         Returns the matplotlib Axes; with ``path`` the figure is also saved there.
         """
-        from .plots import plot_icp_result
+        from ..plots import plot_icp_result
 
         return plot_icp_result(self, ax=ax, path=path)
 

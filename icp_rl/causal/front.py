@@ -1,9 +1,9 @@
-"""The front door of linear ICP: [`icp`][icp_rl.causal.glm_icp.front.icp] on rows.
+"""The front door of linear ICP: [`icp`][icp_rl.causal.icp] on rows.
 
 It checks the input, adds the covariates, narrows the search to the candidates (or a
 preselection of them), and hands binary targets to the logistic engine
-([`classification_icp`][icp_rl.causal.glm_icp.logistic.classification_icp]) and everything else
-to the linear one ([`icp_from_moments`][icp_rl.causal.glm_icp.linear.icp_from_moments]).
+([`classification_icp`][icp_rl.causal.classification_icp]) and everything else
+to the linear one ([`icp_from_moments`][icp_rl.causal.icp_from_moments]).
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from numbers import Integral
 import numpy as np
 import pandas as pd
 
-from .._names import named_columns
-from .._validation import (
+from ._names import named_columns
+from ._validation import (
     ValidatedData,
     check_alpha,
     check_finite_moments,
@@ -24,13 +24,13 @@ from .._validation import (
     validate_covariates,
     validate_icp_data,
 )
-from ..moments import EnvironmentMoments
-from ..preselection import PRESELECTION_METHODS, preselect
-from ..result import ICPResult
-from ._restrict import expand_result, resolve_candidates, restrict_moments
-from .invariance_tests import resolve_test
-from .linear import icp_from_moments
-from .logistic import classification_icp
+from .engines._restrict import expand_result, resolve_candidates, restrict_moments
+from .engines.linear import icp_from_moments
+from .engines.logistic import classification_icp
+from .invariance.registry import resolve_test
+from .moments import EnvironmentMoments
+from .preselection import PRESELECTION_METHODS, preselect
+from .results.icp import ICPResult
 
 __all__ = ["icp"]
 
@@ -80,9 +80,9 @@ def icp(
         others, on all rows (R subsamples at most 200 rows per environment).
         ``"robust"``: the Welch t-test of the means and the Brown-Forsythe (median Levene)
         test of the spreads, which keeps its level for heavy-tailed or skewed noise
-        where the F-test of variances does not (``icp_rl.causal.glm_icp.robust_test``); it
+        where the F-test of variances does not (``icp_rl.causal.invariance.robust``); it
         works on the residuals, so it needs the rows (not
-        [`icp_from_moments`][icp_rl.causal.glm_icp.linear.icp_from_moments] without ``rows=``)
+        [`icp_from_moments`][icp_rl.causal.icp_from_moments] without ``rows=``)
         and costs O(n) per set. A callable ``f(residuals_in, residuals_out) -> p`` is applied
         per environment.
     max_set_size : int, optional
@@ -113,7 +113,7 @@ def icp(
     family : {"auto", "gaussian", "binomial"}, default "auto"
         ``"auto"`` (R's rule): a y with exactly two distinct values is a binary target and
         goes to
-        [`icp_rl.causal.classification_icp`][icp_rl.causal.glm_icp.logistic.classification_icp]
+        [`icp_rl.causal.classification_icp`][icp_rl.causal.classification_icp]
         (logistic regression; tests ``"approximate"`` or ``"bootstrap"``); otherwise linear
         regression.
     feature_names : sequence of str, optional

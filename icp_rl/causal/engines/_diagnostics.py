@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..moments import power_of_two_scale
-from ._engine import LinearEngine
+from ._gram import LinearEngine
 
 __all__ = ["row_residuals", "conditioning_notes", "heavy_tail_note", "NOTE_ROWS"]
 

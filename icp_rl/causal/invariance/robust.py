@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import special
 
-from .invariance_tests import welch_pvalues
+from .linear import welch_pvalues
 
 __all__ = ["brown_forsythe_pvalues", "robust_pvalues"]
 

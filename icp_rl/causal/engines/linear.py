@@ -1,12 +1,13 @@
 """Linear ICP from per-environment moments: the Gaussian family of R's ``ICP``
 (Peters, Buehlmann & Meinshausen, 2016).
 
-[`icp_from_moments`][icp_rl.causal.glm_icp.linear.icp_from_moments] tests every subset on the
-Gram-matrix engine (``_engine``) with the invariance tests of
-[`invariance_tests`][icp_rl.causal.glm_icp.invariance_tests] (or the robust test, or a callable
-one on the rows) and walks the subsets with the shared
-[`search`][icp_rl.causal.glm_icp.search]. The front door on rows is
-[`icp`][icp_rl.causal.glm_icp.front.icp].
+[`icp_from_moments`][icp_rl.causal.icp_from_moments] tests every subset on the
+Gram-matrix engine (``_gram``) with the invariance tests of
+[`invariance.linear`][icp_rl.causal.invariance.linear] (or the
+[`robust`][icp_rl.causal.invariance.robust] test, or a callable one on the rows) and walks
+the subsets with the shared [`search.walk`][icp_rl.causal.search.walk]; a small search with
+the compiled kernels tests the whole lattice in one pass instead. The front door on rows is
+[`icp`][icp_rl.causal.icp].
 """
 
 from __future__ import annotations
@@ -20,21 +21,15 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._subsets import SetPValues, combination_chunks, count_subsets
+from .. import _kernels
 from .._validation import check_alpha, check_flag, check_max_set_size
+from ..invariance.linear import approximate_pvalues, callable_pvalues, exact_pvalues
+from ..invariance.registry import resolve_test
+from ..invariance.robust import robust_pvalues
 from ..moments import EnvironmentMoments
-from ..result import ICPResult
-from . import _kernels
-from ._diagnostics import conditioning_notes, heavy_tail_note, row_residuals
-from ._engine import LinearEngine, PooledFit, pad_sets
-from .invariance_tests import (
-    approximate_pvalues,
-    callable_pvalues,
-    exact_pvalues,
-    resolve_test,
-)
-from .robust_test import robust_pvalues
-from .search import (
+from ..results.icp import ICPResult
+from ..search.sets import SetPValues, combination_chunks, count_subsets
+from ..search.walk import (
     MAX_EXHAUSTIVE_SETS,
     AcceptedSets,
     NoteUntilFirstUpdate,
@@ -44,6 +39,8 @@ from .search import (
     progress_bar,
     walk_subsets,
 )
+from ._diagnostics import conditioning_notes, heavy_tail_note, row_residuals
+from ._gram import LinearEngine, PooledFit, pad_sets
 
 _LOG = logging.getLogger("icp_rl")
 
@@ -82,7 +79,7 @@ def icp_from_moments(
     ``"robust"`` test; with it, sets whose Gram-matrix fit has lost digits (near-collinear
     columns, near-exact fits) are refitted by QR from the rows, and without it they are
     listed in the result's notes. See
-    [`icp`][icp_rl.causal.glm_icp.front.icp] for the rest.
+    [`icp`][icp_rl.causal.icp] for the rest.
     """
     alpha = check_alpha(alpha)
     stop_if_empty = check_flag(stop_if_empty, "stop_if_empty")
