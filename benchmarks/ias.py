@@ -463,7 +463,7 @@ With a hidden parent both include a non-ancestor in 16-18 of 30 runs: the fallba
 regression with environment-specific coefficients is the mechanism only when no parent is
 hidden (its documented assumption), so variables correlated with the hidden parent get
 non-zero coefficients. Where one step's observation mixes state variables (x2 = x1 + noise
-within the step, `tests/test_linear_misa_ias.py`), {x1} and {x2} are both minimally
+within the step, `tests/abstractions/test_linear_misa_ias.py`), {x1} and {x2} are both minimally
 invariant for the reward: ICP's search returns nothing and IAS's returns both.
 """
 

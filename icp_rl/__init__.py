@@ -5,9 +5,10 @@ the statistics, [`icp_rl.rl`][icp_rl.rl] for reinforcement-learning adapters and
 [`icp_rl.abstractions`][icp_rl.abstractions] for state abstractions.
 """
 
-from ._icp_front import icp  # icp_rl.causal.icp, plus Parquet/Dask/DataFrame tables
+# icp_rl.causal.icp and invariant_ancestry_search, plus tables (Parquet, Dask, DataFrames)
+from ._icp_front import icp, invariant_ancestry_search
 from .abstractions import CausalStateResult, model_irrelevance_test, select_causal_state
-from .causal import IASResult, ICPResult, hidden_icp, invariant_ancestry_search, nonlinear_icp
+from .causal import IASResult, ICPResult, hidden_icp, nonlinear_icp
 
 
 def __getattr__(name: str):

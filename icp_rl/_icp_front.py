@@ -1,12 +1,14 @@
-"""``icp_rl.icp``: [`icp_rl.causal.icp`][icp_rl.causal.icp] on arrays, plus tables
-named by column.
+"""``icp_rl.icp`` and ``icp_rl.invariant_ancestry_search``: the array functions of
+[`icp_rl.causal`][icp_rl.causal], plus tables named by column.
 
 A Parquet file / directory / glob (Hive ``key=value`` directories included), a
 ``pyarrow.dataset.Dataset``, a Dask DataFrame, a pandas DataFrame or a mapping
 ``{environment label: one of these}`` with ``target=`` and ``environment=`` column names
-is opened by [`icp_rl.io.open_source`][icp_rl.io.kinds.open_source], reduced in one
-streamed pass to per-environment moments and tested from those; Dask arrays ``X, y``
-with an environment array likewise (per block, merged by a tree reduction).
+is opened by [`icp_rl.io.open_source`][icp_rl.io.open_source], reduced in one
+streamed pass to per-environment moments and tested from those
+([`icp_table`][icp_rl._icp_front.icp_table], [`ias_table`][icp_rl._icp_front.ias_table]);
+for ``icp``, Dask arrays ``X, y`` with an environment array likewise (per block, merged by
+a tree reduction).
 """
 
 from __future__ import annotations
@@ -15,15 +17,19 @@ import dataclasses
 from collections.abc import Sequence
 from typing import Any
 
+from .causal.ancestry import invariant_ancestry_search as _rows_ias
+from .causal.ancestry import invariant_ancestry_search_from_moments
 from .causal.front import icp as _rows_icp
+from .causal.results.ancestry import IASResult
 from .causal.results.icp import ICPResult
 from .io.dask_moments import is_dask_collection
-from .io.kinds import open_source, recognise
+from .io.kinds import open_source, source_kinds
 
-__all__ = ["icp", "icp_table"]
+__all__ = ["icp", "icp_table", "invariant_ancestry_search", "ias_table"]
 
 _MOMENT_OPTIONS = ("alpha", "test", "max_set_size", "gof", "stop_if_empty", "progress",
                    "candidates", "preselection", "max_preselected")
+_IAS_OPTIONS = ("alpha", "test", "max_set_size", "alpha0", "max_minimal_sets", "progress")
 #: Kinds that take the table path of ``icp`` even without ``target=`` (which they need).
 _TABLE_KINDS = ("parquet", "dataset", "dask")
 
@@ -38,7 +44,7 @@ def icp_table(source: Any, *, target: str, environment: str,
     ----------
     source : DataFrame, Parquet path / directory / glob, pyarrow Dataset, Dask DataFrame
         Or a mapping ``{environment label: one of these}``: anything
-        [`icp_rl.io.open_source`][icp_rl.io.kinds.open_source] opens. Hive partition
+        [`icp_rl.io.open_source`][icp_rl.io.open_source] opens. Hive partition
         columns (``env=g8/part.parquet``, a Dataset opened with ``partitioning="hive"``)
         are columns; a mapping's keys are the environment column.
     target, environment : str
@@ -76,10 +82,67 @@ def icp_table(source: Any, *, target: str, environment: str,
     """
     from .causal.engines.block import icp_from_block
 
-    unknown = sorted(set(options) - set(_MOMENT_OPTIONS))
+    src, predictors, covariates, stats = _table_moments(
+        source, target, environment, predictors, covariates, batch_rows, family, options,
+        _MOMENT_OPTIONS)
+    p, c = len(predictors), len(covariates)
+    result = icp_from_block(stats.moments, stats.labels, response=p + c,
+                            predictors=range(p), feature_names=predictors,
+                            covariates=range(p, p + c), response_name=target, **options)
+    return _read_from(result, src, stats)
+
+
+def ias_table(source: Any, *, target: str, environment: str,
+              predictors: Sequence[str] | None = None,
+              covariates: Sequence[str] | None = None, batch_rows: int | None = None,
+              family: str = "auto", **options: Any) -> IASResult:
+    """Invariant ancestry search of column ``target`` among ``predictors`` of a table
+    source, in one pass.
+
+    The table counterpart of
+    [`icp_rl.causal.invariant_ancestry_search`][icp_rl.causal.invariant_ancestry_search]:
+    ``source``, ``target``, ``environment``, ``predictors``, ``covariates``, ``batch_rows``
+    and ``family`` as in [`icp_table`][icp_rl._icp_front.icp_table] (the source is
+    opened by [`icp_rl.io.open_source`][icp_rl.io.open_source] and reduced to
+    per-environment moments), the search by
+    [`invariant_ancestry_search_from_moments`][icp_rl.causal.invariant_ancestry_search_from_moments].
+
+    Parameters
+    ----------
+    **options
+        ``alpha``, ``test`` ("approximate" or "exact"), ``max_set_size``, ``alpha0``,
+        ``max_minimal_sets``, ``progress``.
+
+    Examples
+    --------
+    >>> import numpy as np, pandas as pd
+    >>> import icp_rl
+    >>> rng = np.random.default_rng(0)
+    >>> env = np.repeat([0, 1, 2], 400)
+    >>> x1 = rng.normal(size=1200) + 1.5 * env
+    >>> x2 = x1 + rng.normal(size=1200)
+    >>> y = x2 + rng.normal(size=1200)
+    >>> df = pd.DataFrame({"x1": x1, "x2": x2, "x3": y + rng.normal(size=1200), "y": y,
+    ...                    "env": env})
+    >>> icp_rl.invariant_ancestry_search(df, target="y", environment="env").ancestor_names
+    ('x1', 'x2')
+    """
+    src, predictors, covariates, stats = _table_moments(
+        source, target, environment, predictors, covariates, batch_rows, family, options,
+        _IAS_OPTIONS)
+    result = invariant_ancestry_search_from_moments(stats.moments, predictors, stats.labels,
+                                                    n_covariates=len(covariates), **options)
+    return _read_from(result, src, stats)
+
+
+def _table_moments(source: Any, target: str, environment: str,
+                   predictors: Sequence[str] | None, covariates: Sequence[str] | None,
+                   batch_rows: int | None, family: str, options: dict, allowed: tuple):
+    """The source opened, its columns checked and their moments, for a table front."""
+    unknown = sorted(set(options) - set(allowed))
     if unknown:
         raise TypeError(f"option(s) {unknown} are not available for table sources; "
-                        f"available: {list(_MOMENT_OPTIONS)}")
+                        f"available: {list(allowed)}")
     if family not in ("auto", "gaussian"):
         raise ValueError("table sources are fitted by the linear model (family 'auto' or "
                          f"'gaussian'), got family={family!r}; load the rows for a binary "
@@ -91,13 +154,14 @@ def icp_table(source: Any, *, target: str, environment: str,
     predictors, covariates = _table_columns(src, target, environment, predictors, covariates)
     stats = src.moments(predictors + covariates + [target], environment=environment,
                         batch_rows=batch_rows)
-    where = src.describe()
-    p, c = len(predictors), len(covariates)
-    result = icp_from_block(stats.moments, stats.labels, response=p + c,
-                            predictors=range(p), feature_names=predictors,
-                            covariates=range(p, p + c), response_name=target, **options)
+    return src, predictors, covariates, stats
+
+
+def _read_from(result: Any, src: Any, stats: Any) -> Any:
+    """The result with the note of where and how its rows were read."""
     read = ", ".join(f"{k} {v}" for k, v in stats.accounting.items())
-    return dataclasses.replace(result, notes=result.notes + (f"read from {where}: {read}",))
+    return dataclasses.replace(result, notes=result.notes + (
+        f"read from {src.describe()}: {read}",))
 
 
 def _table_columns(src: Any, target: str, environment: str,
@@ -128,14 +192,7 @@ def _table_columns(src: Any, target: str, environment: str,
 def icp(X: Any = None, y: Any = None, environments: Any = None, *,
         target: str | None = None, environment: str | None = None, **kwargs: Any
         ) -> ICPResult:
-    kind = recognise(X, nested=False)
-    if target is not None or environment is not None or (
-            kind is not None and kind.name in _TABLE_KINDS):
-        if y is not None or environments is not None:
-            raise TypeError("a table source takes column names: icp(source, target='y', "
-                            "environment='env'), not y or environments arrays")
-        if target is None or environment is None:
-            raise TypeError("a table source needs target= and environment= column names")
+    if _table_call(X, y, environments, target, environment, "icp"):
         return icp_table(X, target=target, environment=environment, **kwargs)
     if is_dask_collection(X) or is_dask_collection(y):
         from .causal.engines.block import icp_from_block
@@ -153,6 +210,32 @@ def icp(X: Any = None, y: Any = None, environments: Any = None, *,
     return _rows_icp(X, y, environments, **kwargs)
 
 
+def _table_call(X: Any, y: Any, environments: Any, target: Any, environment: Any,
+                name: str) -> bool:
+    """Whether a front takes the table path (column names, or a table source as X: the
+    kinds of ``_TABLE_KINDS``, asked in the order of ``icp_rl.io.source_kinds()``)."""
+    if target is None and environment is None:
+        for kind in source_kinds():
+            if kind.name in _TABLE_KINDS and kind.predicate(X):
+                break
+        else:
+            return False
+    if y is not None or environments is not None:
+        raise TypeError(f"a table source takes column names: {name}(source, target='y', "
+                        "environment='env'), not y or environments arrays")
+    if target is None or environment is None:
+        raise TypeError("a table source needs target= and environment= column names")
+    return True
+
+
+def invariant_ancestry_search(X: Any = None, y: Any = None, environments: Any = None, *,
+                              target: str | None = None, environment: str | None = None,
+                              **kwargs: Any) -> IASResult:
+    if _table_call(X, y, environments, target, environment, "invariant_ancestry_search"):
+        return ias_table(X, target=target, environment=environment, **kwargs)
+    return _rows_ias(X, y, environments, **kwargs)
+
+
 icp.__doc__ = (
     "Invariant causal prediction of ``y`` from the columns of ``X`` - or of a table's "
     "``target`` column.\n\n"
@@ -167,3 +250,14 @@ icp.__doc__ = (
     "    [`icp_table`][icp_rl._icp_front.icp_table]), and "
     "``icp_rl.icp(dask_X, dask_y, environments)``\n    takes Dask arrays chunked along the "
     "rows.\n" + (_rows_icp.__doc__ or "").split("\n", 1)[1])
+
+invariant_ancestry_search.__doc__ = (
+    "Invariant ancestry search: ancestors of ``y`` among the columns of ``X`` - or of a "
+    "table's ``target`` column.\n\n"
+    "    ``icp_rl.invariant_ancestry_search(X, y, environments, ...)`` is\n"
+    "    [`icp_rl.causal.invariant_ancestry_search`][icp_rl.causal.ancestry."
+    "invariant_ancestry_search]\n    (documented below). In addition,\n"
+    "    ``icp_rl.invariant_ancestry_search(source, target='y', environment='env', "
+    "predictors=None,\n    covariates=None, batch_rows=None, ...)`` accepts every table "
+    "input of ``icp_rl.icp``\n    (see [`ias_table`][icp_rl._icp_front.ias_table]).\n"
+    + (_rows_ias.__doc__ or "").split("\n", 1)[1])

@@ -4,6 +4,7 @@ transitions, and the demo.
 Examples::
 
     icp-rl icp data.csv --target Y --env E --json result.json --plot result.png
+    icp-rl icp g8.parquet g9.parquet --target Y --env E   # one environment per table
     icp-rl select-state transitions.parquet --env environment --json state.json
     icp-rl select-state buffer.npz --alpha 0.05
     icp-rl select-state train_0.npz train_1.npz    # one environment per source
@@ -34,9 +35,13 @@ from ._argparse import (
 from .cli_sources import (
     PICKLE_SUFFIXES,
     InputError,
+    is_parquet,
+    is_table,
     load_npz,
     load_sb3_buffer,
     local_minari_dataset,
+    read_table,
+    table_members,
 )
 
 __all__ = ["InputError", "main"]
@@ -57,43 +62,9 @@ Also: a local Minari dataset id (minari.list_local_datasets(); nothing is downlo
 a Stable-Baselines3 replay buffer saved with save_replay_buffer (.pkl: a pickle, read only
 with --trust-pickle). Several sources are several environments: each source without its own
 environment labels is labelled by --env-label (once per such source, in order) or its name.
+Several tables are one table per environment, labelled by --env-label (once per table) or
+their file names; a table's own <ENV> column (default: environment) must hold its label.
 """
-
-
-def _is_parquet(path: str) -> bool:
-    """A Parquet file, a directory or a glob of Parquet files (streamed where possible)."""
-    from .io.parquet import is_parquet_source
-
-    return is_parquet_source(path)
-
-
-def _read_table(path: str) -> pd.DataFrame:
-    p = Path(path)
-    if _is_parquet(path):  # a file, directory or glob, read batch by batch
-        from .io.parquet import ParquetSource
-
-        try:
-            source = ParquetSource(path)
-        except ImportError as exc:
-            raise InputError("reading Parquet needs pyarrow: pip install icp_rl[io]") from exc
-        return source.read_pandas(list(source.column_names))
-    if not p.exists():
-        raise InputError(f"{path}: no such file")
-    suffix = "".join(p.suffixes[-2:]).lower()
-    if suffix.endswith((".parquet", ".pq")):
-        try:
-            return pd.read_parquet(p)
-        except ImportError as exc:
-            raise InputError("reading Parquet needs pyarrow: pip install icp_rl[io]") from exc
-    if suffix.endswith((".csv", ".csv.gz", ".txt")):
-        try:
-            df = pd.read_csv(p)
-        except pd.errors.EmptyDataError:
-            raise InputError(f"{path} is empty: expected a header row and data rows") from None
-        if df.empty:
-            raise InputError(f"{path} has a header but no data rows")
-        return df
-    raise InputError(f"{path}: unknown format (use .csv, .csv.gz, .parquet or .npz)")
 
 
 def _column(df: pd.DataFrame, name: str, what: str) -> str:
@@ -112,6 +83,19 @@ def _write_json(path: str | None, payload: dict) -> None:
         print(f"saved {path}", file=sys.stderr)
 
 
+def _check_predictors(args: argparse.Namespace, exists=lambda c: None) -> None:
+    """--predictors names each column once, neither the target nor the environment."""
+    dup = sorted({c for c in args.predictors if args.predictors.count(c) > 1})
+    if dup:
+        raise InputError(f"--predictors lists {dup} more than once")
+    for c in args.predictors:
+        exists(c)
+    for c, flag, why in ((args.target, "--target", "a variable cannot be its own cause"),
+                         (args.env, "--env", "the environment is not a predictor")):
+        if c in args.predictors:
+            raise InputError(f"--predictors includes the {flag} column {c!r}: {why}")
+
+
 def _icp_columns(df: pd.DataFrame, args: argparse.Namespace) -> tuple[str, str, list[str]]:
     """Target, environment and predictor columns, each checked against the others."""
     target = _column(df, args.target, "--target")
@@ -120,15 +104,7 @@ def _icp_columns(df: pd.DataFrame, args: argparse.Namespace) -> tuple[str, str, 
         raise InputError(f"--target and --env both name column {target!r}; the environment "
                          "labels must be a column of their own")
     if args.predictors:
-        dup = sorted({c for c in args.predictors if args.predictors.count(c) > 1})
-        if dup:
-            raise InputError(f"--predictors lists {dup} more than once")
-        for c in args.predictors:
-            _column(df, c, "--predictors")
-        for c, flag, why in ((target, "--target", "a variable cannot be its own cause"),
-                             (env, "--env", "the environment is not a predictor")):
-            if c in args.predictors:
-                raise InputError(f"--predictors includes the {flag} column {c!r}: {why}")
+        _check_predictors(args, lambda c: _column(df, c, "--predictors"))
         return target, env, list(args.predictors)
     predictors = [c for c in df.columns if c not in (target, env)]
     text = [c for c in predictors if not pd.api.types.is_numeric_dtype(df[c])]
@@ -147,19 +123,25 @@ def cmd_icp(args: argparse.Namespace) -> int:
 
     if given(args.max_preselected) and not args.preselection:
         raise InputError("--max-preselected applies only with --preselection")
-    if _is_parquet(args.data):  # streamed: one pass over record batches
+    several = bool(args.more or args.env_label)
+    if several or is_parquet(args.data):  # streamed: one pass over record batches
         from ._icp_front import icp_table
 
         if args.target == args.env:
             raise InputError(f"--target and --env both name column {args.target!r}")
-        result = icp_table(args.data, target=args.target, environment=args.env,
+        source = args.data
+        if several:  # one table per environment
+            source = table_members([args.data, *args.more], args.env_label)
+            if args.predictors:
+                _check_predictors(args)
+        result = icp_table(source, target=args.target, environment=args.env,
                            predictors=args.predictors, batch_rows=args.batch_rows,
                            alpha=args.alpha, test=args.test, max_set_size=args.max_set_size,
                            preselection=args.preselection,
                            max_preselected=args.max_preselected,
                            progress=False if args.quiet else None)
         return _report_icp(result, args)
-    df = _read_table(args.data)
+    df = read_table(args.data)
     target, env, predictors = _icp_columns(df, args)
     result = icp(df[predictors], df[target].to_numpy(), df[env].to_numpy(),
                  alpha=args.alpha, test=args.test, max_set_size=args.max_set_size,
@@ -206,10 +188,14 @@ def _transitions_from_npz(path: str, env_label, unlabelled_ok: bool = False):
 
 
 def _transitions_from_table(path: str, args: argparse.Namespace):
+    df = read_table(path)
+    return _table_from_frame(df, args, _column(df, args.env, "--env")), None
+
+
+def _table_from_frame(df: pd.DataFrame, args: argparse.Namespace, env: str):
+    """A TransitionTable from a table's columns, named by the layout options."""
     from .rl.adapters import from_dataframe
 
-    df = _read_table(path)
-    env = _column(df, args.env, "--env")
     _column(df, args.reward, "--reward")
     # Columns named by an option are never also state or action columns by their prefix
     # (e.g. --reward obs_score).
@@ -236,16 +222,11 @@ def _transitions_from_table(path: str, args: argparse.Namespace):
         episode_column=args.episode if args.episode in df.columns else None,
         terminated_column=args.terminated if args.terminated in df.columns else None,
         truncated_column=args.truncated if args.truncated in df.columns else None)
-    return table, None
+    return table
 
 
 _TABLE_OPTIONS = ("env", "obs_prefix", "next_prefix", "action_prefix", "reward", "episode",
                   "terminated", "truncated")
-
-
-def _is_table(path: str) -> bool:
-    return "".join(Path(path).suffixes[-2:]).lower().endswith(
-        (".csv", ".csv.gz", ".txt", ".parquet", ".pq")) or _is_parquet(path)
 
 
 _OWN_LABELS = "labelled by the table's --env column"
@@ -262,7 +243,7 @@ def _read_source(path: str, env_label, args: argparse.Namespace):
     if lower.endswith(PICKLE_SUFFIXES):
         buffer = load_sb3_buffer(path, args.trust_pickle)
         return from_sb3_replay_buffer(buffer, environment="_"), None
-    if _is_table(path) or Path(path).exists():
+    if is_table(path) or Path(path).exists():
         if not args.env:
             raise InputError("--env COLUMN is required for CSV/Parquet transitions")
         table, _ = _transitions_from_table(path, args)
@@ -283,12 +264,8 @@ def _read_sources(args: argparse.Namespace):
     from .rl import TransitionTable
 
     paths = [args.data, *args.more]
-    kinds = {"table" if _is_table(p) else "other" for p in paths}
-    if "table" in kinds:
-        if len(paths) > 1:
-            raise InputError("a CSV/Parquet table is read on its own (its --env column labels "
-                             "the environments); concatenate the tables first")
-    else:
+    kinds = {"table" if is_table(p) else "other" for p in paths}
+    if "table" not in kinds:
         misplaced = [f"--{o.replace('_', '-')}" for o in _TABLE_OPTIONS
                      if given(getattr(args, o))] + (["--no-next"] if args.no_next else [])
         if misplaced:
@@ -331,24 +308,56 @@ def _read_sources(args: argparse.Namespace):
     return table, np.concatenate(labels)
 
 
+def _layout(args: argparse.Namespace, env: str):
+    """The ``TransitionLayout`` of the table options, with environment column ``env``."""
+    from .rl.layout import TransitionLayout
+
+    return TransitionLayout(
+        obs_prefix=str(args.obs_prefix), next_prefix=str(args.next_prefix),
+        action_prefix=str(args.action_prefix), reward=str(args.reward), environment=env,
+        episode=str(args.episode), terminated=str(args.terminated),
+        truncated=str(args.truncated))
+
+
+def _table_sources(paths: list[str], args: argparse.Namespace):
+    """Several tables, one per environment: their moments in one pass, or (for --no-next
+    and --every, which need the rows) one TransitionTable per environment."""
+    from .io.kinds import open_source
+    from .io.mapping_source import member_frame
+    from .rl.logged import transition_moments
+
+    if len(paths) > sum(is_table(p) for p in paths):
+        raise InputError("tables (CSV/Parquet) and other sources (.npz, .pkl, Minari ids) "
+                         "cannot be mixed; convert them to one kind first")
+    env = str(args.env or "environment")
+    members = table_members(paths, args.env_label)
+    if not args.no_next and args.every == 1:  # streamed, memory bounded by --batch-rows
+        return transition_moments(members, layout=_layout(args, env),
+                                  batch_rows=args.batch_rows)
+    tables = {}
+    for label, member in members.items():
+        src = open_source(member)
+        columns = [c for c in src.column_names if c != env] + [env]
+        tables[label] = _table_from_frame(member_frame(label, src, env, columns), args, env)
+    return tables
+
+
 def cmd_select_state(args: argparse.Namespace) -> int:
     from .abstractions import select_causal_state
 
-    if (not args.more and _is_parquet(args.data) and not args.no_next and args.every == 1
+    paths = [args.data, *args.more]
+    labels = None
+    if len(paths) > 1 and any(is_table(p) for p in paths):
+        table = _table_sources(paths, args)
+    elif (not args.more and is_parquet(args.data) and not args.no_next and args.every == 1
             and not args.env_label):
-        from .rl.layout import TransitionLayout
         from .rl.logged import transition_moments
 
         if not args.env:
             raise InputError("--env COLUMN is required for CSV/Parquet transitions")
-        layout = TransitionLayout(
-            obs_prefix=str(args.obs_prefix), next_prefix=str(args.next_prefix),
-            action_prefix=str(args.action_prefix), reward=str(args.reward),
-            environment=args.env, episode=str(args.episode),
-            terminated=str(args.terminated), truncated=str(args.truncated))
         # streamed: one pass over record batches, memory bounded by --batch-rows
-        table = transition_moments(args.data, layout=layout, batch_rows=args.batch_rows)
-        labels = None
+        table = transition_moments(args.data, layout=_layout(args, args.env),
+                                   batch_rows=args.batch_rows)
     else:
         table, labels = _read_sources(args)
     result = select_causal_state(table, alpha=args.alpha, environments=labels,
@@ -399,11 +408,19 @@ def _add_icp_command(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("icp", help="invariant causal prediction on a CSV/Parquet table",
                        formatter_class=argparse.RawTextHelpFormatter,
                        epilog="Example:\n  icp-rl icp data.csv --target Y --env E "
-                              "--json out.json --plot out.png")
+                              "--json out.json --plot out.png\n  icp-rl icp g8.parquet "
+                              "g9.parquet --target Y --env E   # one environment per table")
     p.add_argument("data", help="CSV or Parquet file (or a directory or glob of Parquet "
                                 "files, streamed), one row per observation")
+    p.add_argument("more", nargs="*", metavar="TABLE", default=[],
+                   help="more tables: then each table is one environment")
     p.add_argument("--target", required=True, help="response column")
-    p.add_argument("--env", required=True, help="environment column")
+    p.add_argument("--env", required=True,
+                   help="environment column (of several tables: the column their labels "
+                        "become)")
+    p.add_argument("--env-label", action="append",
+                   help="label of each table, once per table, in order (default: the file "
+                        "names)")
     p.add_argument("--predictors", nargs="+", help="predictor columns (default: the rest)")
     _add_test_options(p)
     p.add_argument("--preselection", choices=["lasso", "stability", "boosting"])
@@ -420,8 +437,10 @@ def _add_state_sources(s: argparse.ArgumentParser) -> None:
                                 "streamed), .npz, a Stable-Baselines3 buffer (.pkl) or a "
                                 "local Minari dataset id")
     s.add_argument("more", nargs="*", metavar="SOURCE", default=[],
-                   help="more sources (.npz, .pkl, Minari ids), one environment each")
-    s.add_argument("--env", help="environment column (CSV/Parquet)")
+                   help="more sources (tables, .npz, .pkl, Minari ids), one environment "
+                        "each")
+    s.add_argument("--env", help="environment column (CSV/Parquet; of several tables: the "
+                                 "column their labels become, default environment)")
     s.add_argument("--env-label", action="append",
                    help="label of a source without environment labels (once per such "
                         "source, in order; default: the source's name)")

@@ -1,6 +1,13 @@
-"""Readers behind ``icp-rl select-state``: .npz archives, local Minari datasets and
-Stable-Baselines3 replay-buffer files, each turned into a TransitionTable (and, where the
-source carries them, one environment label per transition).
+"""Readers behind the ``icp-rl`` command line: tables (CSV read here; Parquet files,
+directories and globs recognised and streamed by
+[`icp_rl.io.open_source`][icp_rl.io.open_source]), and for ``select-state`` .npz
+archives, local Minari datasets and Stable-Baselines3 replay-buffer files, each turned into
+a TransitionTable (and, where the source carries them, one environment label per
+transition).
+
+Several tables on one command line are one table per environment
+([`table_members`][icp_rl.cli_sources.table_members]): the mapping ``{label: table}`` that
+every entry point reads, labelled by ``--env-label`` or the file names.
 
 Every failure is an [`InputError`][icp_rl.cli_sources.InputError] naming the source and what
 to do, never a traceback from numpy, zipfile or pickle.
@@ -15,9 +22,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
+
+from .io.kinds import open_source, recognise
 
 __all__ = ["InputError", "load_npz", "local_minari_dataset", "load_sb3_buffer",
-           "PICKLE_SUFFIXES"]
+           "PICKLE_SUFFIXES", "is_parquet", "is_table", "read_table", "table_label",
+           "table_members"]
 
 #: Suffixes of Stable-Baselines3's ``save_replay_buffer`` files (pickles).
 PICKLE_SUFFIXES = (".pkl", ".pickle")
@@ -28,6 +39,84 @@ _SAVEZ_HINT = ("write it with numpy.savez(path, observations=..., actions=..., r
 
 class InputError(Exception):
     """Bad input: reported as one line with exit status 2."""
+
+
+def is_parquet(path: str) -> bool:
+    """A Parquet file, directory or glob: what ``icp_rl.io.open_source`` streams.
+
+    Examples
+    --------
+    >>> is_parquet("logs/*.parquet"), is_parquet("data.csv")
+    (True, False)
+    """
+    kind = recognise(path, nested=False)
+    return kind is not None and kind.name == "parquet"
+
+
+def is_table(path: str) -> bool:
+    """A CSV or Parquet table (a file, a directory or a glob of Parquet files)."""
+    return "".join(Path(path).suffixes[-2:]).lower().endswith(
+        (".csv", ".csv.gz", ".txt", ".parquet", ".pq")) or is_parquet(path)
+
+
+def read_table(path: str) -> pd.DataFrame:
+    """A CSV file, or every row of a Parquet file / directory / glob, in memory."""
+    p = Path(path)
+    if is_parquet(path):  # a file, directory or glob, read batch by batch
+        try:
+            return open_source(path).to_frame()
+        except ImportError as exc:
+            raise InputError("reading Parquet needs pyarrow: pip install icp_rl[io]") from exc
+    if not p.exists():
+        raise InputError(f"{path}: no such file")
+    suffix = "".join(p.suffixes[-2:]).lower()
+    if suffix.endswith((".parquet", ".pq")):
+        try:
+            return pd.read_parquet(p)
+        except ImportError as exc:
+            raise InputError("reading Parquet needs pyarrow: pip install icp_rl[io]") from exc
+    if suffix.endswith((".csv", ".csv.gz", ".txt")):
+        try:
+            df = pd.read_csv(p)
+        except pd.errors.EmptyDataError:
+            raise InputError(f"{path} is empty: expected a header row and data rows") from None
+        if df.empty:
+            raise InputError(f"{path} has a header but no data rows")
+        return df
+    raise InputError(f"{path}: unknown format (use .csv, .csv.gz, .parquet or .npz)")
+
+
+def table_label(path: str) -> str:
+    """The environment label of a table named on the command line: its file (or
+    directory) name without suffixes.
+
+    Examples
+    --------
+    >>> table_label("logs/g8.parquet"), table_label("runs/h1/"), table_label("b.csv.gz")
+    ('g8', 'h1', 'b')
+    """
+    stem = Path(path).name.split(".")[0]
+    if not stem or set("*?[") & set(stem):
+        raise InputError(f"{path}: a glob has no name to label its environment by; give "
+                         "one --env-label per table")
+    return stem
+
+
+def table_members(paths: list[str], env_labels: list[str] | None) -> dict[str, Any]:
+    """``{label: table}`` for several tables, one per environment: a Parquet path stays a
+    path (``open_source`` streams it), a CSV file is read into a DataFrame. The labels are
+    ``env_labels`` (one per table, in order) or the file names."""
+    labels = list(env_labels or [])
+    if labels and len(labels) != len(paths):
+        raise InputError(f"--env-label was given {len(labels)} time(s) for {len(paths)} "
+                         "tables; give one label per table, in order (or none: the file "
+                         "names label them)")
+    labels = labels or [table_label(p) for p in paths]
+    if len(set(labels)) < len(labels):
+        raise InputError(f"sources would share an environment label ({labels}); give each "
+                         "its own with --env-label")
+    return {label: path if is_parquet(path) else read_table(path)
+            for label, path in zip(labels, paths)}
 
 
 def load_npz(path: str) -> dict[str, np.ndarray]:

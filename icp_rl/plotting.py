@@ -20,7 +20,7 @@ def plot_causal_graph(graph, ax=None, path: str | None = None, title: str | None
     ----------
     graph : networkx.DiGraph
         As in
-        [`icp_rl.CausalStateResult.graph`][icp_rl.abstractions.causal_state.CausalStateResult.graph].
+        [`icp_rl.CausalStateResult.graph`][icp_rl.CausalStateResult.graph].
     ax : matplotlib Axes, optional
     path : str, optional
         Save the figure there (PNG, PDF, ... by extension).

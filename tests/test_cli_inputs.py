@@ -107,7 +107,7 @@ def test_json_is_strict_for_an_infinite_label(tmp_path, capsys):
 
 def test_result_to_dict_labels_are_strict_json():
     import icp_rl
-    from icp_rl.causal.results.icp import json_label
+    from icp_rl.causal.results import json_label
 
     X, y, _ = example_data(100, seed=0)
     env = np.repeat(np.array([np.float32(1.5), -np.inf, np.inf], dtype=object), 100)

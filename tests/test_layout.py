@@ -151,7 +151,9 @@ def test_the_rl_tables_import_downwards():
     assert "icp_rl.rl.transitions" in graph["icp_rl.rl.moments"]
     assert "icp_rl.rl.moments" in graph["icp_rl.rl.episodes"]
     assert "icp_rl.rl.logged" not in graph["icp_rl.rl.episodes"]
-    assert {"icp_rl.rl.episodes", "icp_rl.rl.moments"} <= graph["icp_rl.rl.logged"]
+    assert {"icp_rl.rl.sources", "icp_rl.rl.moments"} <= graph["icp_rl.rl.logged"]
+    assert "icp_rl.rl.episodes" in graph["icp_rl.rl.sources"]  # the kinds of icp_rl.io
+    assert "icp_rl.rl.logged" not in graph["icp_rl.rl.sources"]
 
 
 def test_the_causal_front_doors_import_downwards():

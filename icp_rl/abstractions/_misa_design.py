@@ -39,7 +39,7 @@ class _Design:
     """Every column the searches read, ``Z = [state (d), actions (k), reward, next state (d)]``.
 
     ``moments``: the per-environment moments of Z, computed in one pass over any source
-    ([`transition_moments`][icp_rl.rl.logged.transition_moments]); every linear search, the
+    ([`transition_moments`][icp_rl.rl.transition_moments]); every linear search, the
     linear fallback and the linear model-irrelevance check read sub-blocks of them.
     ``Z``, ``environment`` and ``codes``: the rows, kept only for what needs them (the
     nonlinear model, a callable or robust test, stability preselection), else None.

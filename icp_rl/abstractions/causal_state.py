@@ -9,7 +9,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..causal.results.ancestry import IASResult
-from ..causal.results.icp import ICPResult, _json_float, json_label
+from ..causal.results.base import ResultBase, json_float, json_label
+from ..causal.results.icp import ICPResult
 
 if TYPE_CHECKING:  # networkx is imported only when a graph is built
     import networkx as nx
@@ -25,9 +26,9 @@ def _array_like(data: Any) -> bool:
 
 
 @dataclass(frozen=True)
-class CausalStateResult:
+class CausalStateResult(ResultBase):
     """Outcome of
-    [`icp_rl.select_causal_state`][icp_rl.abstractions.linear_misa.select_causal_state].
+    [`icp_rl.select_causal_state`][icp_rl.select_causal_state].
 
     Attributes
     ----------
@@ -64,16 +65,22 @@ class CausalStateResult:
         step of a target the check still flags, each excluded variable's p-value given the
         selected state (edges it adds have ``source="forward"``).
     model_irrelevance : ModelIrrelevanceResult or None
-        [`model_irrelevance_test`][icp_rl.abstractions.model_irrelevance.model_irrelevance_test]
+        [`model_irrelevance_test`][icp_rl.model_irrelevance_test]
         of the selected state on the same data (None when it was not run).
     model : str
         ``"linear"``, ``"nonlinear"`` or the regressor's repr.
     method : {"icp", "ias"}
         How each linear target was searched. With ``"ias"``, ``per_target`` holds
-        [`IASResult`][icp_rl.causal.IASResult] objects, an edge ``u -> v``
+        [`IASResult`][icp_rl.IASResult] objects, an edge ``u -> v``
         (``source="ias"``) means ``u`` is among the estimated ancestors of ``v`` and its
         ``pvalue`` is the largest p-value of a minimally invariant set holding ``u``, and
         ``alpha_per_test`` is ``alpha / (state_dim + 1)``.
+    notes : tuple of str
+        What the selection wants the reader to know (constant columns, fallbacks, ...).
+
+    The result follows the contract of
+    [`ResultBase`][icp_rl.causal.results.base.ResultBase]: ``to_frame`` has one row per
+    ``(target, variable)``, and ``plot`` draws the graph.
 
     Notes
     -----
@@ -127,8 +134,8 @@ class CausalStateResult:
         """The abstraction phi: the selected state columns of ``data``.
 
         ``data`` is an array of observations of shape ``(n, state_dim)``, a
-        [`TransitionTable`][icp_rl.rl.transitions.TransitionTable], or any source
-        [`as_transition_table`][icp_rl.rl.adapters.dispatch.as_transition_table] reads (its
+        [`TransitionTable`][icp_rl.rl.TransitionTable], or any source
+        [`as_transition_table`][icp_rl.rl.as_transition_table] reads (its
         current observations are used). A table's state names must be those of the
         selection.
         """
@@ -198,35 +205,24 @@ class CausalStateResult:
         lines.extend(f"  note: {n}" for n in self.notes)
         return "\n".join(lines)
 
-    def __str__(self) -> str:
-        return self.summary()
-
     def summary_frame(self):
         """Every target's ICP results as one pandas DataFrame.
 
         Indexed by ``(target, variable)``: the target is ``"reward"`` or a state variable
         whose next value was explained, the variable a candidate parent. Columns as in
-        [`ICPResult.summary_frame`][icp_rl.causal.ICPResult.summary_frame]
+        [`ICPResult.summary_frame`][icp_rl.ICPResult.summary_frame]
         (``pvalue``, ``lower``, ``upper``, ``maximin``, ``causal``), plus
         ``model_rejected`` (of the target's ICP run), ``unresolved`` (the target is in
         ``unresolved``) and ``selected`` (the variable is in the selected state; with a
         nonlinear model the interval columns are NaN; with ``method="ias"`` the columns of
-        [`IASResult.summary_frame`][icp_rl.causal.IASResult.summary_frame]).
+        [`IASResult.summary_frame`][icp_rl.IASResult.summary_frame]).
         ``to_frame()`` is the same table.
         """
         import pandas as pd
 
         frames = []
         for target, res in self.per_target.items():
-            if hasattr(res, "summary_frame"):
-                frame = res.summary_frame()
-            else:   # a nonlinear ICP result: p-values and the estimate, no intervals
-                nan = np.full(len(res.feature_names), np.nan)
-                frame = pd.DataFrame(
-                    {"pvalue": np.asarray(res.pvalues, dtype=float), "lower": nan,
-                     "upper": nan, "maximin": nan,
-                     "causal": [j in res.causal_set for j in range(len(res.feature_names))]},
-                    index=pd.Index(res.feature_names, name="variable"))
+            frame = res.summary_frame()   # nonlinear ICP: the same columns, NaN intervals
             frame["model_rejected"] = bool(getattr(res, "model_rejected", False))
             frame["unresolved"] = target in self.unresolved
             frame["selected"] = [v in self.state_names for v in frame.index]
@@ -255,11 +251,11 @@ class CausalStateResult:
             "on_rejected": self.on_rejected,
             "model": self.model,
             "method": self.method,
-            "fallback_pvalues": {k: {n: _json_float(p) for n, p in v.items()}
+            "fallback_pvalues": {k: {n: json_float(p) for n, p in v.items()}
                                  for k, v in self.fallback_pvalues.items()},
             "model_irrelevance": None if self.model_irrelevance is None
             else self.model_irrelevance.to_dict(),
-            "edges": [{"source": u, "target": v, "pvalue": _json_float(a["pvalue"]),
+            "edges": [{"source": u, "target": v, "pvalue": json_float(a["pvalue"]),
                        "via": a.get("source", "icp")}
                       for u, v, a in self.graph.edges(data=True)],
             "per_target": {k: (r.to_dict(include_set_pvalues=False)

@@ -1,12 +1,12 @@
 """Linear MISA (Zhang, Lyle et al. 2020, Algorithm 1): iterated ICP from the reward back
 through its causal ancestors, over environment-tagged transitions.
 
-[`select_causal_state`][icp_rl.abstractions.linear_misa.select_causal_state] checks its
+[`select_causal_state`][icp_rl.select_causal_state] checks its
 arguments ([`MisaSettings`][icp_rl.abstractions.misa_settings.MisaSettings]), reads the data
 once and runs the search
 ([`CausalStateSearch`][icp_rl.abstractions.misa_search.CausalStateSearch]).
-[`as_environment_table`][icp_rl.abstractions.linear_misa.as_environment_table],
-[`ModelRejectedError`][icp_rl.abstractions.linear_misa.ModelRejectedError] and
+[`as_environment_table`][icp_rl.abstractions.as_environment_table],
+[`ModelRejectedError`][icp_rl.abstractions.ModelRejectedError] and
 [`default_nonlinear_regressor`][icp_rl.abstractions.linear_misa.default_nonlinear_regressor]
 live in ``environment_table``, ``misa_search`` and ``misa_settings`` and are importable from
 here too."""
@@ -46,6 +46,7 @@ def select_causal_state(
     tolerance: float = GAIN_TOLERANCE,
     n_folds: int = 2,
     seed: int = 0,
+    layout: Any = None,
 ) -> CausalStateResult:
     """Select the causal state variables of the reward (linear MISA, Algorithm 1).
 
@@ -67,15 +68,18 @@ def select_causal_state(
     Parameters
     ----------
     buffer : TransitionTable, mapping, sequence, a single source, or a table source
-        See [`as_environment_table`][icp_rl.abstractions.linear_misa.as_environment_table].
+        See [`as_environment_table`][icp_rl.abstractions.as_environment_table].
         Table sources in the transition layout
-        ([`TransitionLayout`][icp_rl.rl.layout.TransitionLayout]: ``obs_<name>``,
+        ([`TransitionLayout`][icp_rl.rl.TransitionLayout]: ``obs_<name>``,
         ``next_obs_<name>``, ``action_<name>``, ``reward``, ``environment``): a DataFrame,
         a Parquet file, directory or glob or a ``pyarrow.dataset.Dataset`` (streamed in
         record batches: memory is bounded by the batch size), a Dask DataFrame (moments
-        per partition, merged by a tree reduction on the active scheduler), a mapping of
-        Minari datasets or HDF5 episode files (episode by episode), or precomputed
-        [`TransitionMoments`][icp_rl.rl.logged.TransitionMoments]. Every source is read
+        per partition, merged by a tree reduction on the active scheduler), a mapping
+        ``{environment label: any of these}`` (one Parquet file per environment, say), a
+        mapping of Minari datasets or HDF5 episode files (episode by episode), or
+        precomputed [`TransitionMoments`][icp_rl.rl.TransitionMoments]. Every
+        input is recognised by [`icp_rl.io.open_source`][icp_rl.io.open_source], as
+        in ``icp_rl.icp`` and ``model_irrelevance_test``. Every source is read
         once: the per-environment moments of ``[state, actions, reward, next state]`` are
         computed in one pass, and every linear search, the linear fallback and the
         model-irrelevance check run from sub-blocks of them. The nonlinear model, a
@@ -85,13 +89,13 @@ def select_causal_state(
     environments : array-like, optional
         One environment label per transition, for a single source.
     max_set_size : int, optional
-        Largest candidate set per ICP call (default: all subsets of the state).
+        Largest set size to test (default: all sizes). It bounds every ICP call.
     test : str or callable, optional
-        The invariance test, passed to [`icp_rl.icp`][icp_rl.causal.icp] (default
-        ``"approximate"``) or,
-        for a nonlinear model, to
-        [`icp_rl.nonlinear_icp`][icp_rl.causal.nonlinear_icp.nonlinear_icp] (default
-        ``"prediction_gain"``).
+        The invariance test, passed to [`icp_rl.icp`][icp_rl.causal.icp] or, for a
+        nonlinear model, to
+        [`icp_rl.nonlinear_icp`][icp_rl.causal.nonlinear_icp.nonlinear_icp]. The default
+        None is the model's own test: ``"approximate"`` for ``model="linear"``,
+        ``"prediction_gain"`` for a nonlinear model.
     actions : {"covariate", "candidate", "ignore"}, default "covariate"
         ``"covariate"``: actions enter every regression and are never selected;
         ``"candidate"``: actions are searched over like state variables (and shown in the
@@ -114,7 +118,7 @@ def select_causal_state(
           most conservative choice, as the authors' code did).
         * ``"skip"``: no parents for that target (the state may miss ancestors).
         * ``"raise"``: raise
-          [`ModelRejectedError`][icp_rl.abstractions.linear_misa.ModelRejectedError].
+          [`ModelRejectedError`][icp_rl.abstractions.ModelRejectedError].
 
         Whatever the choice, the target is listed in ``result.unresolved``. With a
         nonlinear model, ``"significant"`` takes the candidates whose leave-one-out
@@ -139,7 +143,7 @@ def select_causal_state(
     method : {"icp", "ias"}, default "icp"
         For ``model="linear"``: ``"icp"`` takes each target's parents by ICP (above);
         ``"ias"`` takes each target's ancestors among the current state by
-        [`icp_rl.invariant_ancestry_search`][icp_rl.causal.ancestry.invariant_ancestry_search]:
+        [`icp_rl.invariant_ancestry_search`][icp_rl.causal.invariant_ancestry_search]:
         one search gives the reward's ancestors, and the iteration adds the ancestors of
         each selected variable's next value. Bonferroni accounting: at most d + 1 searches
         run (d = ``state_dim``: the reward and each state variable once), each at
@@ -154,7 +158,7 @@ def select_causal_state(
         methods estimate parts of the same set: ICP the intersection of the invariant sets,
         IAS the union of the minimal ones. No preselection with ``"ias"``.
     check : bool, default True
-        Run [`model_irrelevance_test`][icp_rl.abstractions.model_irrelevance.model_irrelevance_test]
+        Run [`model_irrelevance_test`][icp_rl.model_irrelevance_test]
         on the selected state
         (``result.model_irrelevance``; nonlinear with a nonlinear model). When it rejects,
         the targets the state fails to predict (at the check's Bonferroni level) are added
@@ -201,9 +205,14 @@ def select_causal_state(
         Margin of the nonlinear prediction-gain tests (a gain below ``tolerance`` times
         the remaining cross-validated error counts as none).
     n_folds : int, default 2
-        Folds of the nonlinear cross-fits.
+        Folds of the nonlinear cross-fits. The default 2 (``nonlinear_icp``: 5) because
+        MISA runs a nonlinear search per target and every set costs ``2 * n_folds``
+        forest fits: two folds cost least.
     seed : int, default 0
         Seeds the nonlinear folds and regressor.
+    layout : TransitionLayout, optional
+        The column names of table sources (``TransitionLayout(environment="site",
+        reward="r", ...)``); default the transition layout.
 
     Returns
     -------
@@ -251,7 +260,7 @@ def select_causal_state(
         on_rejected=on_rejected, model=model, method=method, check=check, progress=progress,
         preselection=preselection, max_preselected=max_preselected, tolerance=tolerance,
         n_folds=n_folds, seed=seed)
-    data = misa_data(buffer, environments, every, settings.needs_rows, as_environment_table)
+    data = misa_data(buffer, environments, every, settings.needs_rows, layout=layout)
     check_misa_data(data, settings.actions)
     alpha_per_test = per_test_level(settings.alpha, data.state_dim, bonferroni,
                                     settings.method)

@@ -2,26 +2,44 @@
 
 Every linear ICP call of Algorithm 1 (the reward, then each next-state variable, on the
 current state and actions) runs from a sub-block of the moments of ``[state, actions,
-reward, next state]``, computed in one pass over any source
-([`transition_moments`][icp_rl.rl.logged.transition_moments]). Only what needs the rows
-themselves (the nonlinear model, a callable or robust ``test``,
-``preselection="stability"``) keeps the in-memory table.
+reward, next state]``, computed in one pass over any source. The input is opened by
+[`open_transitions`][icp_rl.rl.logged.open_transitions] (that is,
+[`icp_rl.io.open_source`][icp_rl.io.open_source]); buffers in memory are concatenated
+into one table ([`load_transitions`][icp_rl.rl.logged.load_transitions]), everything else
+streams ([`stream_transitions`][icp_rl.rl.logged.stream_transitions]). Only what needs the
+rows themselves (the nonlinear model, a callable or robust ``test``,
+``preselection="stability"``, ``every=``) keeps an in-memory table, which a Parquet or
+Dask source cannot give.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-import pandas as pd
-
 from ..causal.invariance.registry import resolve_test
-from ..rl.logged import TransitionMoments, is_streamed_source, table_moments, transition_moments
+from ..rl.layout import TransitionLayout
+from ..rl.logged import (
+    TransitionMoments,
+    can_load,
+    holds_buffers,
+    load_transitions,
+    open_transitions,
+    stream_transitions,
+    table_moments,
+)
 from ..rl.transitions import TransitionTable
 from .causal_state import REWARD
 
-__all__ = ["MisaData", "check_misa_data", "misa_data", "needs_rows"]
+__all__ = ["MisaData", "check_misa_data", "misa_data", "irrelevance_data", "needs_rows"]
 
 MisaData = TransitionMoments | TransitionTable
+
+_EVERY_NEEDS_ROWS = ("every= thins episodes in memory; for a streamed source, thin the rows "
+                     "when writing the files, or load them with TransitionTable.read_parquet "
+                     "first")
+_OPTIONS_NEED_ROWS = ("a callable or 'robust' test and preselection='stability' need the rows "
+                      "in memory; load them with TransitionTable.read_parquet, or use "
+                      "test='approximate'/'exact' and preselection='lasso'/'boosting'")
 
 
 def needs_rows(test: Any, preselection: str | None) -> bool:
@@ -30,63 +48,50 @@ def needs_rows(test: Any, preselection: str | None) -> bool:
     return callable(spec) or spec == "robust" or preselection == "stability"
 
 
-def misa_data(buffer: Any, environments: Any, every: int, rows: bool, convert) -> MisaData:
-    """Moments (one pass) or, when ``rows``, the thinned table. ``convert`` builds a table
-    from in-memory buffers (``as_environment_table``)."""
+def misa_data(buffer: Any, environments: Any, every: int, rows: bool, convert: Any = None,
+              *, layout: TransitionLayout | None = None) -> MisaData:
+    """Moments (one pass) or, when ``rows``, the thinned table.
+
+    ``buffer`` is anything [`open_transitions`][icp_rl.rl.logged.open_transitions] opens,
+    or precomputed ``TransitionMoments``; ``convert`` is accepted for older callers and not
+    used (every input is recognised by ``icp_rl.io.open_source``).
+    """
     if isinstance(buffer, TransitionMoments):
         if environments is not None or every != 1 or rows:
             raise ValueError("precomputed TransitionMoments take no environments= or every=, "
                              "and no test or preselection that needs the rows")
         return buffer
-    episodic = _episode_sources(buffer)
-    if episodic is not None and not rows and every == 1 and environments is None:
-        out = None
-        for label, source in episodic:  # one Minari dataset or HDF5 file per environment
-            part = transition_moments(source, environment=label)
-            out = part if out is None else out.merge(part)
-        return out
-    streamed = not isinstance(buffer, TransitionTable) and is_streamed_source(buffer)
-    if streamed:
-        if environments is not None:
-            raise TypeError("environments= is for a single in-memory buffer; a table in the "
-                            "transition layout carries its 'environment' column")
-        if isinstance(buffer, pd.DataFrame) and (rows or every != 1):
-            table = TransitionTable.from_dataframe(buffer).thin(every)
-            return table if rows else table_moments(table)
-        if every != 1:
-            raise ValueError("every= thins episodes in memory; for a streamed source, thin "
-                             "the rows when writing the files, or load them with "
-                             "TransitionTable.read_parquet first")
-        if rows:
-            raise ValueError("a callable or 'robust' test and preselection='stability' need "
-                             "the rows in memory; load them with "
-                             "TransitionTable.read_parquet, or use test='approximate'/'exact' "
-                             "and preselection='lasso'/'boosting'")
-        return transition_moments(buffer)
-    table = convert(buffer, environments).thin(every)
-    return table if rows else table_moments(table)
+    src = open_transitions(buffer, environments=environments, layout=layout)
+    if holds_buffers(src):  # transitions in memory: one table, as they always were
+        table = load_transitions(src).thin(every)
+        return table if rows else table_moments(table)
+    if rows or every != 1:
+        if not can_load(src):
+            raise ValueError(_EVERY_NEEDS_ROWS if every != 1 else _OPTIONS_NEED_ROWS)
+        table = load_transitions(src, layout).thin(every)
+        return table if rows else table_moments(table)
+    return stream_transitions(src, layout)
 
 
-def _episode_sources(buffer: Any) -> list[tuple[Any, Any]] | None:
-    """``[(label, source)]`` for a mapping or list of Minari datasets / HDF5 episode files
-    (streamed episode by episode), else None. Lists of episodes are in memory already and
-    take the table path."""
-    import os
-    from collections.abc import Mapping
-
-    if isinstance(buffer, Mapping):
-        items = list(buffer.items())
-    elif isinstance(buffer, (list, tuple)):
-        items = list(enumerate(buffer))
-    else:
-        return None
-
-    def episodic(src: Any) -> bool:
-        if isinstance(src, (str, os.PathLike)):
-            return os.fspath(src).lower().endswith((".h5", ".hdf5"))
-        return hasattr(src, "iterate_episodes")
-
-    return items if items and all(episodic(src) for _, src in items) else None
+def irrelevance_data(buffer: Any, environments: Any, rows: bool, *,
+                     layout: TransitionLayout | None = None) -> MisaData:
+    """The data of ``model_irrelevance_test``: replay buffers, tables and episodes as one
+    table (as they always were), and any source that can be loaded when ``rows`` (a
+    nonlinear model); the moments of other tables (DataFrames, Parquet, Dask), in one pass.
+    """
+    if isinstance(buffer, TransitionMoments):
+        if environments is not None or rows:
+            raise ValueError("precomputed TransitionMoments take no environments=, and no "
+                             "model that needs the rows")
+        return buffer
+    src = open_transitions(buffer, environments=environments, layout=layout)
+    if rows or holds_buffers(src, in_memory=False):
+        if not can_load(src):
+            raise ValueError("a nonlinear model (model='nonlinear' or a regressor) needs the "
+                             "rows in memory; load them with TransitionTable.read_parquet, "
+                             "or use model='linear'")
+        return load_transitions(src, layout)
+    return stream_transitions(src, layout)
 
 
 def check_misa_data(data: MisaData, actions: str) -> None:

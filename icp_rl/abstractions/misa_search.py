@@ -6,7 +6,7 @@ visited, the state variables selected, the graph, the per-target results, the un
 targets and their fallbacks' p-values, the forward steps, the notes) and runs it in
 methods that can be called one at a time: search one target, add parents, fall back, run
 the model-irrelevance self-check, take a forward step, build the result.
-[`select_causal_state`][icp_rl.abstractions.linear_misa.select_causal_state] checks its
+[`select_causal_state`][icp_rl.select_causal_state] checks its
 arguments and runs it.
 
 Every test names its level where it is called: ``alpha_per_test`` for each target's search
@@ -83,7 +83,7 @@ class CausalStateSearch:
     flags the targets it fails to predict (``flagged_targets``); those are resolved with
     the fallback and, when that adds nothing, with a forward step (``close_gaps``,
     ``forward_step``); the search goes on from any new variable (``run``). ``result``
-    builds the [`CausalStateResult`][icp_rl.abstractions.causal_state.CausalStateResult].
+    builds the [`CausalStateResult`][icp_rl.CausalStateResult].
 
     Parameters
     ----------
@@ -358,7 +358,7 @@ class CausalStateSearch:
             self.add_parents(target, [i], {i: float(pv[best])}, "forward")
 
     def result(self) -> CausalStateResult:
-        """The [`CausalStateResult`][icp_rl.abstractions.causal_state.CausalStateResult] of
+        """The [`CausalStateResult`][icp_rl.CausalStateResult] of
         the search so far (marks the selected nodes of the graph)."""
         names = self.names
         for j in self.selected:

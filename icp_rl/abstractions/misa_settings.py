@@ -1,5 +1,5 @@
 """The settings of linear MISA: the arguments of
-[`select_causal_state`][icp_rl.abstractions.linear_misa.select_causal_state] checked once,
+[`select_causal_state`][icp_rl.select_causal_state] checked once,
 before any data are read, and the level of each of its searches."""
 
 from __future__ import annotations
@@ -7,9 +7,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..causal._validation import check_alpha, check_int, check_regressor
+from ..causal._validation import check_alpha, check_regressor
 from ..causal.invariance.nonlinear import GAIN_TOLERANCE
-from ._misa_design import SearchOptions, _check_preselection
+from ..causal.options import check_options
+from ._misa_design import SearchOptions
 from .misa_data import needs_rows
 
 __all__ = ["MisaSettings", "default_nonlinear_regressor", "per_test_level"]
@@ -39,12 +40,17 @@ def default_nonlinear_regressor(seed: int = 0):
                                  random_state=seed)
 
 
+def _model_kind(model: Any) -> str:
+    """``"linear"`` or ``"nonlinear"``: whose tests and preselections ``model=`` takes."""
+    if isinstance(model, str) and model not in MODELS:
+        raise ValueError(f"model must be one of {list(MODELS)} or a scikit-learn "
+                         f"regressor, got {model!r}")
+    return "linear" if isinstance(model, str) and model == "linear" else "nonlinear"
+
+
 def _regressor_of(model: Any, seed: int) -> tuple[Any, str]:
     """``(regressor, name)`` of ``model=``: None for ``"linear"``."""
     if isinstance(model, str):
-        if model not in MODELS:
-            raise ValueError(f"model must be one of {list(MODELS)} or a scikit-learn "
-                             f"regressor, got {model!r}")
         return (None if model == "linear" else default_nonlinear_regressor(seed)), model
     return check_regressor(model, seed), repr(model)
 
@@ -100,13 +106,21 @@ class MisaSettings:
                        max_preselected: int = 8, tolerance: float = GAIN_TOLERANCE,
                        n_folds: int = 2, seed: int = 0) -> MisaSettings:
         """Check the arguments of ``select_causal_state`` (the same names and defaults),
-        in its order, and resolve ``model`` to a regressor and ``test`` to its default.
+        and resolve ``model`` to a regressor and ``test`` to its default.
+
+        The ICP options are checked by
+        [`check_options`][icp_rl.causal.options.check_options], with the messages of
+        every ICP entry point; ``test`` is stored as its canonical name. Two defaults
+        differ from those of ``icp`` and ``nonlinear_icp`` (docs/icp_more.md): ``test``
+        (None: the model's own test, ``"approximate"`` for ``model="linear"``,
+        ``"prediction_gain"`` for a nonlinear model) and ``n_folds`` (2; the reason is
+        given in ``select_causal_state``).
 
         Parameters
         ----------
         alpha, max_set_size, test, actions, on_rejected, model, method, check, progress,
         preselection, max_preselected, tolerance, n_folds, seed
-            As in [`select_causal_state`][icp_rl.abstractions.linear_misa.select_causal_state].
+            As in [`select_causal_state`][icp_rl.select_causal_state].
 
         Returns
         -------
@@ -129,9 +143,14 @@ class MisaSettings:
                                    ("method", method, METHODS)):
             if value not in valid:
                 raise ValueError(f"{name} must be one of {list(valid)}, got {value!r}")
-        seed = check_int(seed, "seed", 0)
-        n_folds = check_int(n_folds, "n_folds", 2)
-        regressor, model_name = _regressor_of(model, seed)
+        kind = _model_kind(model)
+        if test is None:
+            test = "approximate" if kind == "linear" else "prediction_gain"
+        _, o = check_options(
+            "select_causal_state", model=kind, alpha=alpha, max_set_size=max_set_size,
+            test=test, progress=progress, preselection=preselection,
+            max_preselected=max_preselected, tolerance=tolerance, n_folds=n_folds, seed=seed)
+        regressor, model_name = _regressor_of(model, o.seed)
         if method == "ias" and regressor is not None:
             raise ValueError("method='ias' needs model='linear' (Invariant Ancestry Search "
                              "runs on the linear ICP tests)")
@@ -139,13 +158,10 @@ class MisaSettings:
             raise ValueError("preselection is not available with method='ias' (the "
                              "Bonferroni level counts the sets searched); pass max_set_size "
                              "instead")
-        _check_preselection(preselection, regressor is not None)
-        if test is None:
-            test = "approximate" if regressor is None else "prediction_gain"
-        search = SearchOptions(method=method, test=test, max_set_size=max_set_size,
-                               progress=progress, preselection=preselection,
-                               max_preselected=max_preselected, regressor=regressor,
-                               n_folds=n_folds, seed=seed, tolerance=tolerance)
+        search = SearchOptions(method=method, test=o.test, max_set_size=o.max_set_size,
+                               progress=o.progress, preselection=o.preselection,
+                               max_preselected=o.max_preselected, regressor=regressor,
+                               n_folds=o.n_folds, seed=o.seed, tolerance=o.tolerance)
         return cls(alpha=alpha, actions=actions, on_rejected=on_rejected, check=check,
                    model_name=model_name, search=search)
 

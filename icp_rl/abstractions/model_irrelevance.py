@@ -12,7 +12,7 @@ the per-target p-values are combined by Bonferroni.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -26,8 +26,11 @@ from ..causal.invariance.nonlinear import (
 )
 from ..causal.invariance.regression import FTestResult, nested_f_test_from_moments
 from ..causal.moments import EnvironmentMoments
+from ..causal.results.base import ResultBase
+from ..rl.layout import TransitionLayout
+from ..rl.moments import TransitionMoments
 from ..rl.transitions import TransitionTable
-from .environment_table import as_environment_table
+from .misa_data import irrelevance_data
 from .misa_settings import default_nonlinear_regressor
 
 __all__ = ["ModelIrrelevanceResult", "model_irrelevance_test"]
@@ -36,9 +39,9 @@ ACTION_MODES = ("covariate", "ignore")
 
 
 @dataclass(frozen=True)
-class ModelIrrelevanceResult:
+class ModelIrrelevanceResult(ResultBase):
     """Outcome of
-    [`model_irrelevance_test`][icp_rl.abstractions.model_irrelevance.model_irrelevance_test].
+    [`model_irrelevance_test`][icp_rl.model_irrelevance_test].
 
     Attributes
     ----------
@@ -52,6 +55,12 @@ class ModelIrrelevanceResult:
     rejected : bool
         ``pvalue <= alpha``: the excluded variables help predict some target, so the kept
         columns are not a model-irrelevance abstraction (under the linear model).
+    notes : tuple of str
+        What the test wants the reader to know (empty unless given).
+
+    The result follows the contract of
+    [`ResultBase`][icp_rl.causal.results.base.ResultBase]: ``to_frame`` has one row per
+    target; no ``plot``.
     """
 
     pvalue: float
@@ -63,6 +72,7 @@ class ModelIrrelevanceResult:
     actions: str
     n_transitions: int
     model: str = "linear"
+    notes: tuple[str, ...] = field(default=())
 
     @property
     def rejected(self) -> bool:
@@ -86,10 +96,37 @@ class ModelIrrelevanceResult:
             t = self.tests.get(target)
             stat = f"F = {t.F:.4g} on ({t.df1}, {t.df2})   " if t is not None else ""
             lines.append(f"  {target:<20} {stat}p = {pv:.4g}")
+        lines.extend(f"  note: {n}" for n in self.notes)
         return "\n".join(lines)
 
-    def __str__(self) -> str:
-        return self.summary()
+    def to_frame(self):
+        """One row per target (``"reward"``, ``"next <name>"``), as a pandas DataFrame.
+
+        Columns: ``pvalue`` (the target's test), ``F``, ``df1`` and ``df2`` (its F-test;
+        missing, NaN and ``<NA>``, with a nonlinear model, whose prediction-gain tests have
+        no F statistic). ``summary_frame()`` is the same table.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from icp_rl.rl import TransitionTable
+        >>> rng = np.random.default_rng(0)
+        >>> x = rng.normal(size=(400, 2))
+        >>> t = TransitionTable(x, np.zeros((400, 0)), x[:, 0], x + rng.normal(size=(400, 2)),
+        ...                     environment=np.repeat([0, 1], 200))
+        >>> model_irrelevance_test(t, [0]).to_frame().index.tolist()
+        ['reward', 'next x1']
+        """
+        import pandas as pd
+
+        targets = list(self.pvalues)
+        tests = [self.tests.get(t) for t in targets]
+        return pd.DataFrame({
+            "pvalue": [float(self.pvalues[t]) for t in targets],
+            "F": [np.nan if t is None else float(t.F) for t in tests],
+            "df1": pd.array([None if t is None else int(t.df1) for t in tests], dtype="Int64"),
+            "df2": pd.array([None if t is None else int(t.df2) for t in tests], dtype="Int64"),
+        }, index=pd.Index(targets, name="target"))
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-serialisable dictionary."""
@@ -172,7 +209,7 @@ def irrelevance_from_moments(moments: EnvironmentMoments, names: Sequence[str],
                              action_dim: int, columns: Sequence[int], alpha: float,
                              actions: str, n: int) -> ModelIrrelevanceResult:
     """The linear test from the per-environment moments of ``[state, actions, reward,
-    next state]`` (the columns of [`TransitionMoments`][icp_rl.rl.logged.TransitionMoments]):
+    next state]`` (the columns of [`TransitionMoments`][icp_rl.rl.TransitionMoments]):
     the same F-tests as [`irrelevance_from_table`][icp_rl.abstractions.model_irrelevance.
     irrelevance_from_table] without the rows."""
     d = len(names)
@@ -199,7 +236,8 @@ def model_irrelevance_test(buffer: Any, state_indices: Sequence[Any], *,
                            environments: Any = None, alpha: float = 0.05,
                            actions: str = "covariate", model: Any = "linear",
                            n_folds: int = 2, seed: int = 0,
-                           tolerance: float = GAIN_TOLERANCE) -> ModelIrrelevanceResult:
+                           tolerance: float = GAIN_TOLERANCE,
+                           layout: TransitionLayout | None = None) -> ModelIrrelevanceResult:
     """Test whether ``phi(x) = x[state_indices]`` predicts the reward and the next ``phi``
     as well as the whole state does.
 
@@ -212,8 +250,17 @@ def model_irrelevance_test(buffer: Any, state_indices: Sequence[Any], *,
 
     Parameters
     ----------
-    buffer : TransitionTable, mapping, sequence or a single source
-        See [`as_environment_table`][icp_rl.abstractions.linear_misa.as_environment_table].
+    buffer : TransitionTable, mapping, sequence, a single source, or a table source
+        The inputs of
+        [`select_causal_state`][icp_rl.select_causal_state], read
+        the same way ([`icp_rl.io.open_source`][icp_rl.io.open_source]): replay
+        buffers and their mappings or lists
+        ([`as_environment_table`][icp_rl.abstractions.as_environment_table]),
+        tables in the transition layout (a DataFrame, Parquet files, a pyarrow Dataset, a
+        Dask DataFrame, a mapping ``{environment label: table}``: the linear test runs
+        from their moments, in one pass), or precomputed
+        [`TransitionMoments`][icp_rl.rl.TransitionMoments]. A nonlinear model
+        needs the rows: Parquet and Dask sources are refused for it.
     state_indices : sequence of int or str
         The kept state variables (indices or names).
     environments : array-like, optional
@@ -230,6 +277,9 @@ def model_irrelevance_test(buffer: Any, state_indices: Sequence[Any], *,
         with the regressor (``"nonlinear"``: the default of ``select_causal_state``).
     n_folds, seed, tolerance
         Of the nonlinear test.
+    layout : TransitionLayout, optional
+        The column names of table sources (``obs_<name>``, ``reward``, the environment
+        column, ...), as in ``select_causal_state``.
 
     Returns
     -------
@@ -257,11 +307,12 @@ def model_irrelevance_test(buffer: Any, state_indices: Sequence[Any], *,
     alpha = check_alpha(alpha)
     if actions not in ACTION_MODES:
         raise ValueError(f"actions must be one of {list(ACTION_MODES)}, got {actions!r}")
-    table = as_environment_table(buffer, environments)
+    linear = isinstance(model, str) and model == "linear"
+    data = irrelevance_data(buffer, environments, not linear, layout=layout)
     if isinstance(state_indices, (str, bytes)) or not isinstance(state_indices, Sequence):
         raise TypeError("state_indices must be a sequence of state indices or names, got "
                         f"{type(state_indices).__name__}")
-    columns = _state_columns(state_indices, table.state_names)
+    columns = _state_columns(state_indices, data.state_names)
     regressor = None
     if isinstance(model, str):
         if model not in ("linear", "nonlinear"):
@@ -271,6 +322,9 @@ def model_irrelevance_test(buffer: Any, state_indices: Sequence[Any], *,
             regressor = default_nonlinear_regressor(seed)
     else:
         regressor = check_regressor(model, seed)
-    return irrelevance_from_table(table, columns, alpha, actions, regressor,
+    if isinstance(data, TransitionMoments):  # a table source, streamed: the linear test
+        return irrelevance_from_moments(data.stats.moments, data.state_names,
+                                        data.action_dim, columns, alpha, actions, data.n)
+    return irrelevance_from_table(data, columns, alpha, actions, regressor,
                                   n_folds=check_int(n_folds, "n_folds", 2),
                                   seed=check_int(seed, "seed", 0), tolerance=tolerance)

@@ -23,9 +23,14 @@ floors below it (the two leaves ``plots`` and ``preselection`` import nothing fr
   ``results/``: the result objects (``icp``: ``ICPResult``, ``SetCoefficients``,
   ``EnvironmentSummary``; ``ancestry``: ``IASResult``; ``hidden``: ``HiddenICPResult``;
   ``nonlinear``: ``NonlinearICPResult``);
+- ``options``, on the floor of ``invariance/`` (it resolves ``test=`` with the registry):
+  the options of every entry point, declared once and checked by one function,
+  ``check_options``, that every method and engine calls first;
 - the ground floor, importing nothing from ``icp_rl.causal`` but each other: ``moments``
   (sufficient statistics), ``search/sets`` (the enumeration of candidate sets and the store
-  of their p-values), the compiled kernels ``_kernels`` (numba, optional) and
+  of their p-values), ``results/base`` (the contract every result object follows, and the
+  JSON helpers ``json_float`` and ``json_label``), the compiled kernels ``_kernels``
+  (numba, optional) and
   ``_kernels_numba``, ``_linalg`` (batched small linear algebra), ``_validation`` (argument
   checks) and ``_names``;
 - ``scm/``, on its own: the simulator with known causal truth (``model.SCM``,

@@ -4,7 +4,9 @@ The data (``validate_icp_data``, ``encode_environments``, ``validate_covariates`
 levels and flags (``check_alpha``, ``check_flag``, ``check_int``, ``check_max_set_size``) and
 the regressor of nonlinear ICP and nonlinear MISA (``check_regressor``, which supplies
 ``default_regressor`` when none is given). Every check raises a ``ValueError`` or
-``TypeError`` that names the argument, says what was wrong and how to fix it.
+``TypeError`` that names the argument, says what was wrong and how to fix it. The options
+of the entry points are checked with these by ``icp_rl.causal.options.check_options``,
+the one place that says which check each option gets.
 """
 
 from __future__ import annotations
@@ -73,8 +75,9 @@ def check_flag(value: object, name: str, *, allow_none: bool = False) -> bool | 
     raise TypeError(f"{name} must be {allowed}, got {value!r} ({type(value).__name__})")
 
 
-def check_max_set_size(max_set_size: object, p: int) -> int:
-    """The largest set size of a search over ``p`` predictors (None: all of them)."""
+def check_max_set_size(max_set_size: object, p: int | None = None) -> int | None:
+    """The largest set size of a search over ``p`` predictors (None: all of them); without
+    ``p``, ``max_set_size`` checked but not capped (None stays None)."""
     if max_set_size is None:
         return p
     if isinstance(max_set_size, bool) or not isinstance(max_set_size, Integral):
@@ -84,7 +87,7 @@ def check_max_set_size(max_set_size: object, p: int) -> int:
     m = int(max_set_size)
     if m < 0:
         raise ValueError(f"max_set_size must be >= 0, got {m}")
-    return min(m, p)
+    return m if p is None else min(m, p)
 
 
 def _reject_masked(arr: object, name: str) -> None:

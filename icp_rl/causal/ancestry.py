@@ -15,7 +15,7 @@ The statistics run on the p-values of
 the sets; ``result.set_pvalues``); the minimality check
 ([`minimal_accepted_sets`][icp_rl.causal.search.minimal.minimal_accepted_sets]) is a single
 pass over the tested sets by size, each set's children looked up by their rank in the
-combinatorial number system. The result is an [`IASResult`][icp_rl.causal.IASResult].
+combinatorial number system. The result is an [`IASResult`][icp_rl.IASResult].
 """
 
 from __future__ import annotations
@@ -25,11 +25,12 @@ from numbers import Integral
 
 import numpy as np
 
-from ._validation import check_alpha
+from ._validation import check_alpha, check_max_set_size
 from .engines._restrict import resolve_candidates
 from .engines.linear import icp_from_moments
-from .front import icp
+from .front import binary_target, icp
 from .moments import EnvironmentMoments
+from .options import check_options
 from .results.ancestry import IASResult
 from .results.icp import ICPResult
 from .search.minimal import minimal_accepted_sets
@@ -37,17 +38,6 @@ from .search.sets import SetPValues, count_subsets
 
 __all__ = ["invariant_ancestry_search", "invariant_ancestry_search_from_moments",
            "ancestry_from_search", "minimal_accepted_sets", "IASResult"]
-
-
-def _check_size(max_set_size: object, p: int) -> int:
-    if max_set_size is None:
-        return p
-    if isinstance(max_set_size, bool) or not isinstance(max_set_size, Integral):
-        raise TypeError(
-            f"max_set_size must be an integer or None, got {type(max_set_size).__name__}")
-    if int(max_set_size) < 0:
-        raise ValueError(f"max_set_size must be >= 0, got {int(max_set_size)}")
-    return min(int(max_set_size), p)
 
 
 def _levels(alpha: float, alpha0: object, max_minimal_sets: object, n_sets: int
@@ -161,7 +151,8 @@ def invariant_ancestry_search(
     test : {"approximate", "exact", "robust"} or callable, default "approximate"
         Passed to [`icp_rl.icp`][icp_rl.causal.icp] (any test it accepts).
     max_set_size : int, optional
-        ``m``: largest set tested (default all p; IAS_m otherwise).
+        Largest set size to test (default: all sizes). This is ``m`` (IAS_m when it is
+        less than p).
     alpha0 : float, optional
         Level of the empty set's test, at most ``alpha``; default ``alpha / C(m)``.
     max_minimal_sets : int, optional
@@ -174,7 +165,10 @@ def invariant_ancestry_search(
     candidates : sequence of names or indices, optional
         Search only these columns (p = their number in ``C(m)``).
     progress : bool, optional
+        Show a progress bar (tqdm, on stderr): True always, False never, None only for
+        large searches.
     seed : int, default 0
+        As in [`icp_rl.icp`][icp_rl.causal.icp] (a numpy Generator or None also serve).
     family : {"auto", "gaussian", "binomial"}, default "auto"
         As in [`icp_rl.icp`][icp_rl.causal.icp].
 
@@ -198,14 +192,17 @@ def invariant_ancestry_search(
     >>> [result.names_of(S) for S in result.minimal_invariant_sets]  # {X1} and {X2} block E
     [('X1',), ('X2',)]
     """
-    alpha = check_alpha(alpha)
+    alpha, opts = check_options(
+        "invariant_ancestry_search", model="logistic" if binary_target(y, family) else "linear",
+        alpha=alpha, family=family, test=test, max_set_size=max_set_size, progress=progress,
+        seed=seed)
     p_search = _search_size(X, candidates)
-    m = _check_size(max_set_size, p_search)
+    m = check_max_set_size(opts.max_set_size, p_search)
     n_sets = count_subsets(p_search, m)
     level, level0, divisor = _levels(alpha, alpha0, max_minimal_sets, n_sets)
-    search = icp(X, y, environments, alpha=level, test=test, max_set_size=m,
-                 progress=progress, covariates=covariates, candidates=candidates, seed=seed,
-                 family=family)
+    search = icp(X, y, environments, alpha=level, test=opts.test, max_set_size=m,
+                 progress=opts.progress, covariates=covariates, candidates=candidates,
+                 seed=opts.seed, family=opts.family)
     searched = tuple(search.preselected) if search.preselected is not None else tuple(
         range(len(search.feature_names)))
     return _from_search(search, searched, alpha, level, level0, divisor, n_sets)
@@ -228,9 +225,26 @@ def invariant_ancestry_search_from_moments(
     """IAS from per-environment moments of ``[X, (covariates,) y]`` (e.g. streamed chunks).
 
     The moments-based counterpart of
-    [`invariant_ancestry_search`][icp_rl.causal.ancestry.invariant_ancestry_search], on
-    [`icp_rl.icp_from_moments`][icp_rl.causal.icp_from_moments] (which says
-    what ``rows`` and ``n_covariates`` are).
+    [`invariant_ancestry_search`][icp_rl.causal.invariant_ancestry_search], on
+    [`icp_rl.icp_from_moments`][icp_rl.causal.icp_from_moments].
+
+    Parameters
+    ----------
+    moments : EnvironmentMoments
+        Of ``[X, (covariates,) y]``, one entry per environment.
+    feature_names : sequence of str
+        The names of the columns of X.
+    labels : sequence
+        The environment labels, one per entry of ``moments.per_environment``.
+    alpha, test, max_set_size, alpha0, max_minimal_sets, progress
+        As in [`invariant_ancestry_search`][icp_rl.causal.invariant_ancestry_search]
+        (checked as there).
+    rows, n_covariates
+        As in [`icp_rl.icp_from_moments`][icp_rl.causal.icp_from_moments].
+
+    Returns
+    -------
+    IASResult
 
     Examples
     --------
@@ -245,11 +259,13 @@ def invariant_ancestry_search_from_moments(
     >>> invariant_ancestry_search_from_moments(mom, ["x1", "x2"], [0, 1]).ancestor_names
     ('x1',)
     """
+    alpha, opts = check_options("invariant_ancestry_search_from_moments", alpha=alpha,
+                                test=test, max_set_size=max_set_size, progress=progress)
     return ancestry_from_search(
-        lambda **kw: icp_from_moments(moments, feature_names, labels, test=test,
-                                      progress=progress, rows=rows,
+        lambda **kw: icp_from_moments(moments, feature_names, labels, test=opts.test,
+                                      progress=opts.progress, rows=rows,
                                       n_covariates=n_covariates, **kw),
-        len(tuple(feature_names)), max_set_size, alpha, alpha0, max_minimal_sets)
+        len(tuple(feature_names)), opts.max_set_size, alpha, alpha0, max_minimal_sets)
 
 
 def ancestry_from_search(search: Callable[..., ICPResult], p: int,
@@ -259,10 +275,10 @@ def ancestry_from_search(search: Callable[..., ICPResult], p: int,
     """IAS on any exhaustive ICP search over ``p`` columns (for example from a block of
     moments): ``search(alpha=..., max_set_size=...)`` must return an ``ICPResult`` with
     every set's p-value; the levels are those of
-    [`invariant_ancestry_search`][icp_rl.causal.ancestry.invariant_ancestry_search].
+    [`invariant_ancestry_search`][icp_rl.causal.invariant_ancestry_search].
     """
     alpha = check_alpha(alpha)
-    m = _check_size(max_set_size, p)
+    m = check_max_set_size(max_set_size, p)
     n_sets = count_subsets(p, m)
     level, level0, divisor = _levels(alpha, alpha0, max_minimal_sets, n_sets)
     result = search(alpha=level, max_set_size=m)

@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import warnings
-from numbers import Integral, Real
 
 import numpy as np
+import pandas as pd
 from sklearn.base import BaseEstimator
 from sklearn.feature_selection import SelectorMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from .front import icp
+from .front import binary_target, icp
+from .options import check_options
 
 __all__ = ["ICP", "SingleEnvironmentWarning"]
 
@@ -23,18 +24,31 @@ class ICP(SelectorMixin, BaseEstimator):
     """Invariant causal prediction as a scikit-learn feature selector.
 
     ``fit(X, y, environments=...)`` runs [`icp_rl.icp`][icp_rl.causal.icp];
-    ``transform`` keeps the estimated causal columns.
+    ``transform`` keeps the estimated causal columns. ``fit`` checks the parameters as
+    ``icp`` does, with the same messages, before it fits.
 
     Parameters
     ----------
     alpha : float, default 0.05
+        Level of the invariance tests and of the confidence intervals.
     test : {"approximate", "normal", "exact", "robust"} or callable, default "approximate"
+        As in [`icp_rl.icp`][icp_rl.causal.icp].
     max_set_size : int, optional
+        Largest set size to test (default: all sizes).
     gof : float, optional
+        The model is rejected when the best set's p-value is <= ``gof``; default
+        ``max(0.01, alpha)``.
     stop_if_empty : bool, default False
+        As in [`icp_rl.icp`][icp_rl.causal.icp].
     progress : bool, default False
+        Show a progress bar (tqdm, on stderr): True always, False never, None only for
+        large searches. The default False (``icp``: None) because scikit-learn estimators
+        are silent unless asked: a grid search or a pipeline fits many of them.
     preselection : {None, "lasso", "stability", "boosting"}, default None
+        As in [`icp_rl.icp`][icp_rl.causal.icp].
     max_preselected : int, default 8
+        How many candidates a preselection keeps (it runs only when there are more
+        candidates than this).
 
     Attributes
     ----------
@@ -81,6 +95,8 @@ class ICP(SelectorMixin, BaseEstimator):
 
     def fit(self, X, y, environments=None):
         """Run ICP of ``y`` on ``X`` across ``environments`` (one label per row)."""
+        check_options("ICP", model="logistic" if binary_target(y, "auto") else "linear",
+                      **self._options())
         feature_names = getattr(X, "columns", None)
         X, y = validate_data(self, X, y, dtype=np.float64, y_numeric=True)
         if environments is None:
@@ -90,19 +106,10 @@ class ICP(SelectorMixin, BaseEstimator):
                 "per row.", SingleEnvironmentWarning, stacklevel=2)
             self._fit_single_environment(X)
             return self
-        if not isinstance(self.alpha, Real):
-            raise TypeError("alpha must be a real number in (0, 1)")
-        if self.max_set_size is not None and not isinstance(self.max_set_size, Integral):
-            raise TypeError("max_set_size must be an integer or None")
         Xf = X
         if feature_names is not None:
-            import pandas as pd
-
             Xf = pd.DataFrame(X, columns=[str(c) for c in feature_names])
-        result = icp(Xf, y, environments, alpha=self.alpha, test=self.test,
-                     max_set_size=self.max_set_size, gof=self.gof,
-                     stop_if_empty=self.stop_if_empty, progress=self.progress,
-                     preselection=self.preselection, max_preselected=self.max_preselected)
+        result = icp(Xf, y, environments, **self._options())
         self.result_ = result
         self.causal_set_ = result.causal_set
         self.accepted_sets_ = result.accepted_sets
@@ -110,6 +117,12 @@ class ICP(SelectorMixin, BaseEstimator):
         self.conf_int_ = None if result.conf_int is None else np.array(result.conf_int)
         self.model_rejected_ = result.model_rejected
         return self
+
+    def _options(self) -> dict:
+        """The parameters, as ``icp`` takes them."""
+        return {name: getattr(self, name) for name in (
+            "alpha", "test", "max_set_size", "gof", "stop_if_empty", "progress",
+            "preselection", "max_preselected")}
 
     def _fit_single_environment(self, X: np.ndarray) -> None:
         p = X.shape[1]

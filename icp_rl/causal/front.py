@@ -9,7 +9,6 @@ to the linear one ([`icp_from_moments`][icp_rl.causal.icp_from_moments]).
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from numbers import Integral
 
 import numpy as np
 import pandas as pd
@@ -17,9 +16,7 @@ import pandas as pd
 from ._names import named_columns
 from ._validation import (
     ValidatedData,
-    check_alpha,
     check_finite_moments,
-    check_flag,
     check_max_set_size,
     validate_covariates,
     validate_icp_data,
@@ -27,12 +24,12 @@ from ._validation import (
 from .engines._restrict import expand_result, resolve_candidates, restrict_moments
 from .engines.linear import icp_from_moments
 from .engines.logistic import classification_icp
-from .invariance.registry import resolve_test
 from .moments import EnvironmentMoments
-from .preselection import PRESELECTION_METHODS, preselect
+from .options import ICPOptions, check_options
+from .preselection import preselect
 from .results.icp import ICPResult
 
-__all__ = ["icp"]
+__all__ = ["icp", "binary_target"]
 
 
 def icp(
@@ -96,7 +93,8 @@ def icp(
         intersection is empty. The estimate is exact; set p-values, per-variable p-values
         and intervals are then partial (``result.complete`` is False).
     progress : bool, optional
-        Show a progress bar (tqdm, on stderr); default: only for large searches.
+        Show a progress bar (tqdm, on stderr): True always, False never, None only for
+        large searches.
     covariates : array-like of shape (n, c), optional
         Columns included in every regression but never selected (for example the actions
         of a transition): each set S is tested as the model of y on [1, covariates, X_S].
@@ -107,9 +105,11 @@ def icp(
         (R's methods, see [`icp_rl.causal.preselection`][icp_rl.causal.preselection]), then test
         every subset of them up to ``max_set_size``. ``result.preselected`` says which were chosen.
     max_preselected : int, default 8
+        How many candidates a preselection keeps (it runs only when there are more
+        candidates than this).
     seed : int, default 0
         Seed of the stability preselection's half-samples (and of the bootstrap test of
-        binary targets).
+        binary targets); a numpy Generator or None also serve.
     family : {"auto", "gaussian", "binomial"}, default "auto"
         ``"auto"`` (R's rule): a y with exactly two distinct values is a binary target and
         goes to
@@ -137,25 +137,25 @@ def icp(
     >>> result.causal_names
     ('X1',)
     """
-    alpha = check_alpha(alpha)
-    stop_if_empty = check_flag(stop_if_empty, "stop_if_empty")
-    progress = check_flag(progress, "progress", allow_none=True)
+    binary = binary_target(y, family)
+    alpha, opts = check_options(
+        "icp", model="logistic" if binary else "linear", alpha=alpha, family=family,
+        test=test, max_set_size=max_set_size, gof=gof, stop_if_empty=stop_if_empty,
+        progress=progress, preselection=preselection, max_preselected=max_preselected,
+        seed=seed)
     X = named_columns(X, feature_names)
-    if family not in ("auto", "gaussian", "binomial"):
-        raise ValueError(f"family must be 'auto', 'gaussian' or 'binomial', got {family!r}")
-    if family == "binomial" or (family == "auto" and _is_binary(y)):
+    if binary:
         if covariates is not None or candidates is not None or preselection is not None:
             raise ValueError("covariates, candidates and preselection are not supported for "
                              "binary targets yet; pass family='gaussian' for a linear "
                              "probability model")
-        return classification_icp(X, y, environments, alpha=alpha, test=test,
-                                  max_set_size=max_set_size, gof=gof,
-                                  stop_if_empty=stop_if_empty, progress=progress, seed=seed)
-    test_spec = resolve_test(test)
-    gof_value = max(0.01, alpha) if gof is None else check_alpha(gof, "gof")
+        return classification_icp(X, y, environments, alpha=alpha, test=opts.test,
+                                  max_set_size=opts.max_set_size, gof=opts.gof,
+                                  stop_if_empty=opts.stop_if_empty, progress=opts.progress,
+                                  seed=opts.seed)
     data = validate_icp_data(X, y, environments, check_finite=False)
     p = data.X.shape[1]
-    m = check_max_set_size(max_set_size, p)
+    m = check_max_set_size(opts.max_set_size, p)
     full = data.X
     n_cov = 0
     if covariates is not None:
@@ -164,20 +164,19 @@ def icp(
         full = np.column_stack([data.X, cov])
     moments = EnvironmentMoments.from_arrays(full, data.y, data.codes, len(data.labels))
     check_finite_moments(data, moments)
-    chosen, note = _choose_candidates(data, moments, candidates, preselection,
-                                      max_preselected, seed)
+    chosen, note = _choose_candidates(data, moments, candidates, opts)
     restricted = len(chosen) < p
     if restricted:
         keep = chosen + list(range(p, p + n_cov))
         moments = restrict_moments(moments, keep)
         full = full[:, keep]
-        m = min(m, len(chosen)) if max_set_size is not None else len(chosen)
+        m = min(m, len(chosen)) if opts.max_set_size is not None else len(chosen)
     rows = (full, data.y, data.codes)  # in memory already: ill-conditioned sets refit
     names = tuple(data.feature_names[j] for j in chosen)
     result = icp_from_moments(
-        moments, names, data.labels, alpha=alpha, test=test_spec,
-        max_set_size=m, gof=gof_value, stop_if_empty=stop_if_empty, progress=progress,
-        rows=rows, n_covariates=n_cov,
+        moments, names, data.labels, alpha=alpha, test=opts.test,
+        max_set_size=m, gof=opts.gof_level(alpha), stop_if_empty=opts.stop_if_empty,
+        progress=opts.progress, rows=rows, n_covariates=n_cov,
     )
     if not restricted:
         return result
@@ -185,29 +184,34 @@ def icp(
 
 
 def _choose_candidates(data: ValidatedData, moments: EnvironmentMoments, candidates: object,
-                       preselection: str | None, max_preselected: int, seed: int
-                       ) -> tuple[list[int], str | None]:
+                       opts: ICPOptions) -> tuple[list[int], str | None]:
     """The columns to search (``candidates``, then ``preselection`` of them) and a note."""
     chosen = resolve_candidates(candidates, data.feature_names)
-    note = None
-    if preselection is not None and len(chosen) > max_preselected:
-        if isinstance(max_preselected, bool) or not isinstance(max_preselected, Integral) \
-                or max_preselected < 1:
-            raise ValueError(f"max_preselected must be a positive integer, got "
-                             f"{max_preselected!r}")
-        pooled = restrict_moments(moments, chosen).pooled()
-        raw = pooled.raw_comoment()
-        gram, cross = raw[:-1, :-1], raw[:-1, -1]
-        rows_xy = (data.X[:, chosen], data.y) if preselection == "stability" else None
-        picked = preselect(preselection, gram, cross, pooled.n, int(max_preselected),
-                           rows=rows_xy, seed=seed)
-        chosen = [chosen[j] for j in picked]
-        note = (f"{preselection} preselection kept {len(chosen)} of "
-                f"{len(resolve_candidates(candidates, data.feature_names))} candidates")
-    elif preselection is not None and preselection not in PRESELECTION_METHODS:
-        raise ValueError(f"unknown preselection {preselection!r}; valid: "
-                         f"{list(PRESELECTION_METHODS)} or None")
-    return chosen, note
+    method = opts.preselection
+    if method is None or len(chosen) <= opts.max_preselected:
+        return chosen, None
+    pooled = restrict_moments(moments, chosen).pooled()
+    raw = pooled.raw_comoment()
+    gram, cross = raw[:-1, :-1], raw[:-1, -1]
+    rows_xy = (data.X[:, chosen], data.y) if method == "stability" else None
+    picked = preselect(method, gram, cross, pooled.n, opts.max_preselected, rows=rows_xy,
+                       seed=opts.seed)
+    note = f"{method} preselection kept {len(picked)} of {len(chosen)} candidates"
+    return [chosen[j] for j in picked], note
+
+
+def binary_target(y: object, family: object) -> bool:
+    """Whether ``icp`` fits ``y`` by logistic regression: ``family="binomial"``, or
+    ``"auto"`` and exactly two distinct values (R's rule).
+
+    Examples
+    --------
+    >>> binary_target([0, 1, 1, 0], "auto"), binary_target([0, 1, 1, 0], "gaussian")
+    (True, False)
+    """
+    if not isinstance(family, str):
+        return False
+    return family == "binomial" or (family == "auto" and _is_binary(y))
 
 
 def _is_binary(y: object) -> bool:

@@ -12,8 +12,9 @@ from __future__ import annotations
 import numpy as np
 from scipy import special, stats
 
-from ._validation import check_alpha, check_flag, validate_icp_data
+from ._validation import validate_icp_data
 from .moments import power_of_two_scale
+from .options import check_options
 from .results.hidden import HiddenICPResult
 from .results.icp import EnvironmentSummary
 
@@ -60,7 +61,11 @@ def hidden_icp(
         first appearance.
     alpha : float, default 0.1
         Level of the intervals and of
-        [`HiddenICPResult.causal_set`][icp_rl.causal.HiddenICPResult.causal_set].
+        [`HiddenICPResult.causal_set`][icp_rl.causal.HiddenICPResult.causal_set]. The
+        default 0.1 is R's ``hiddenICP`` default, kept so that a call without ``alpha``
+        gives R's numbers; the statistics do not ask for it (``alpha`` is the level of
+        each variable's test here): pass ``alpha=0.05`` for the level of the other
+        methods.
     intercept : bool, default False
         Add a constant column to X (its results are dropped).
 
@@ -73,6 +78,8 @@ def hidden_icp(
     ValueError
         On invalid input, ``n <= p``, or a singular moment difference ``DS`` (the
         environments do not shift every direction of X).
+    TypeError
+        For an ``alpha`` that is not a number or an ``intercept`` that is not a bool.
 
     Examples
     --------
@@ -86,8 +93,8 @@ def hidden_icp(
     >>> bool(res.conf_int[0, 0] < 0.5 < res.conf_int[0, 1]), res.causal_names
     (True, ('X1',))
     """
-    alpha = check_alpha(alpha)
-    intercept = check_flag(intercept, "intercept")
+    alpha, opts = check_options("hidden_icp", alpha=alpha, intercept=intercept)
+    intercept = opts.intercept
     data = validate_icp_data(X, y, environments)
     Xa, ya = data.X, data.y
     n, p = Xa.shape

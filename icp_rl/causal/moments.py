@@ -80,7 +80,7 @@ class Moments:
     comoment : ndarray of shape (d, d)
         ``sum_i (u_i - mean_u)(u_i - mean_u)^T`` of the rows divided elementwise by
         ``scale`` (``u_i = z_i / scale``);
-        [`raw_comoment`][icp_rl.causal.moments.Moments.raw_comoment] gives it in the data's units.
+        [`raw_comoment`][icp_rl.causal.Moments.raw_comoment] gives it in the data's units.
     scale : ndarray of shape (d,), optional
         Powers of two the columns were divided by (default all ones).
     origin : ndarray of shape (d,), optional
@@ -402,7 +402,7 @@ _SAFE_SQUARES = (1e-250, 1e250)
 def _block(Z: np.ndarray) -> Moments:
     """Moments of one chunk, any memory order: shift by the first row, one GEMM.
 
-    The computation of [`Moments.from_rows`][icp_rl.causal.moments.Moments.from_rows] (``M = S'S -
+    The computation of [`Moments.from_rows`][icp_rl.causal.Moments.from_rows] (``M = S'S -
     u u' / m`` with
     ``S = (Z - z_0) / scale``, ``scale`` powers of two near each column's spread), without
     splitting off a response column, so a column-major chunk (columns copied straight

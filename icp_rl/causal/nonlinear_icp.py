@@ -20,9 +20,6 @@ import numpy as np
 
 from ._validation import (
     ValidatedData,
-    check_alpha,
-    check_flag,
-    check_int,
     check_max_set_size,
     check_regressor,
     validate_covariates,
@@ -42,7 +39,7 @@ from .invariance.nonlinear import (
     residual_distribution_pvalue,
     target_prediction_pvalue,
 )
-from .invariance.registry import resolve_test
+from .options import NONLINEAR_PRESELECTION, check_options
 from .results.icp import EnvironmentSummary
 from .results.nonlinear import NonlinearICPResult
 from .search.minimal import MAX_HITTING_CANDIDATES, from_mask, minimal_hitting_sets
@@ -56,7 +53,7 @@ __all__ = ["NonlinearICPResult", "nonlinear_icp", "minimal_hitting_sets",
 #: A search above this many sets (each costing ``n_folds`` fits) needs ``max_set_size``
 #: or ``preselection``.
 MAX_NONLINEAR_SETS = 2**14
-PRESELECTION_METHODS = ("random_forest",)
+PRESELECTION_METHODS = NONLINEAR_PRESELECTION
 
 
 def nonlinear_icp(
@@ -93,7 +90,8 @@ def nonlinear_icp(
         Numeric response.
     environments : array-like of shape (n,)
         One hashable label per row; at least 2 environments with at least 3 rows each.
-    test : {"residual_distribution", "ks", "target_prediction"} or callable
+    test : str or callable, default "residual_distribution"
+        Nonlinear ICP has tests of its own; the default is R's ``nonlinearICP`` default.
         ``"residual_distribution"``: out-of-fold residuals of the regression of y on X_S
         (y minus its mean for the empty set), Levene test of the variances and Wilcoxon
         tests of each environment against the rest (see
@@ -120,32 +118,39 @@ def nonlinear_icp(
     alpha : float, default 0.05
         Level of the invariance tests.
     max_set_size : int, optional
-        Largest set size to test (default: all).
+        Largest set size to test (default: all sizes).
     stop_if_empty : bool, default True
-        R's pruning, once two sets are accepted: while the estimate is non-empty, a later
-        set containing it is skipped (its outcome cannot change the estimate); once the
-        estimate is empty, a later set containing an accepted set is skipped (it cannot
-        change the defining sets), so after accepting the empty set and one more set the
-        search stops. Any skip makes the result partial (``complete=False``): per-variable
-        p-values are then exact for the estimate's members and lower bounds (still above
-        alpha) for the others. False tests every set.
+        The default True (R's ``stopIfEmpty = TRUE``; linear ICP: False) because every set
+        costs ``n_folds`` regression fits here, not microseconds; the estimate is the same
+        either way, the rest of the result partial. R's pruning, once two sets are
+        accepted: while the estimate is non-empty, a later set containing it is skipped
+        (its outcome cannot change the estimate); once the estimate is empty, a later set
+        containing an accepted set is skipped (it cannot change the defining sets), so
+        after accepting the empty set and one more set the search stops. Any skip makes
+        the result partial (``complete=False``): per-variable p-values are then exact for
+        the estimate's members and lower bounds (still above alpha) for the others. False
+        tests every set.
     preselection : {"random_forest"}, optional
         When ``p > max_preselected``, search only the ``max_preselected`` columns with the
         largest random-forest impurity importance for y (R's ``varSelectionRF``, see
         [`random_forest_importance`][icp_rl.causal.invariance.nonlinear.random_forest_importance]);
         the others get p-value 1 and ``preselected`` lists the kept columns.
     max_preselected : int, default 8
-    n_folds : int, default 5
-        Folds of the out-of-fold predictions (rows of every environment spread evenly), for
-        the residual tests; ``"target_prediction"`` uses a held-out split instead, and
-        refuses ``n_folds`` rather than ignore it.
+        How many candidates a preselection keeps (it runs only when there are more
+        candidates than this).
+    n_folds : int, optional
+        Folds of the out-of-fold predictions (rows of every environment spread evenly) of
+        the residual tests, default 5 (an integer >= 2); ``"target_prediction"`` uses a
+        held-out split instead, and refuses ``n_folds`` rather than ignore it.
     seed : int, default 0
-        Seeds the folds, the held-out split, the preselection forest and the regressor.
+        Seeds the folds, the held-out split, the preselection forest and the regressor (an
+        integer >= 0: it is the regressor's ``random_state``).
         These draws are made on the rows in a canonical order (environments sorted by
         label, rows within one sorted by their values), so the result does not change when
         the rows or the environments are given in another order.
     progress : bool, optional
-        Show a progress bar (tqdm, on stderr); default: only for 64 sets or more.
+        Show a progress bar (tqdm, on stderr): True always, False never, None only for
+        large searches. Here a large search has 64 sets or more.
     covariates : array-like of shape (n, c), optional
         Columns entered in every regression but never searched over (for example the
         actions of a transition); the empty set is then the regression on them alone.
@@ -170,29 +175,25 @@ def nonlinear_icp(
     >>> result.causal_names
     ('X1',)
     """
-    alpha = check_alpha(alpha)
-    stop_if_empty = check_flag(stop_if_empty, "stop_if_empty")
-    progress = check_flag(progress, "progress", allow_none=True)
-    test_spec = resolve_test(test, "nonlinear")
-    given, data, cov = _canonical_data(X, y, environments, covariates)
-    seed = check_int(seed, "seed", 0)
-    if n_folds is not None and test_spec == "target_prediction":
+    alpha, opts = check_options(
+        "nonlinear_icp", alpha=alpha, test=test, max_set_size=max_set_size,
+        stop_if_empty=stop_if_empty, preselection=preselection,
+        max_preselected=max_preselected, n_folds=n_folds, seed=seed, progress=progress,
+        tolerance=tolerance)
+    test_spec, seed = opts.test, opts.seed
+    if opts.n_folds is not None and test_spec == "target_prediction":
         raise ValueError("n_folds applies to the residual tests; test='target_prediction' "
                          "fits once and predicts a held-out 20% of each environment")
-    n_folds = check_int(5 if n_folds is None else n_folds, "n_folds", 2)
-    max_preselected = check_int(max_preselected, "max_preselected", 1)
+    given, data, cov = _canonical_data(X, y, environments, covariates)
+    n_folds = 5 if opts.n_folds is None else opts.n_folds
     reg = check_regressor(regressor, seed)
     n, p = data.X.shape
-    if not (isinstance(tolerance, (int, float)) and np.isfinite(tolerance) and tolerance >= 0):
-        raise ValueError(f"tolerance must be a finite number >= 0, got {tolerance!r}")
     if n_folds > n:
         raise ValueError(f"n_folds = {n_folds} exceeds the {n} rows; pass n_folds <= {n}")
-    if preselection is not None and preselection not in PRESELECTION_METHODS:
-        raise ValueError(f"unknown preselection {preselection!r}; valid: "
-                         f"{list(PRESELECTION_METHODS)} or None")
-    candidates, preselected, notes = _preselect(data, preselection, max_preselected, seed)
+    candidates, preselected, notes = _preselect(data, opts.preselection,
+                                                opts.max_preselected, seed)
     q = len(candidates)
-    m = check_max_set_size(max_set_size, q)
+    m = check_max_set_size(opts.max_set_size, q)
     total = count_subsets(q, m)
     if total > MAX_NONLINEAR_SETS:
         raise ValueError(
@@ -201,8 +202,9 @@ def nonlinear_icp(
             "max_set_size (e.g. max_set_size=3) or preselection='random_forest'"
         )
     tester = _SetTester(data, cov, candidates, reg, test_spec, seed, n_folds, m,
-                        float(tolerance))
-    walk = walk_one_by_one(tester, candidates, p, m, total, alpha, stop_if_empty, progress)
+                        opts.tolerance)
+    walk = walk_one_by_one(tester, candidates, p, m, total, alpha, opts.stop_if_empty,
+                           opts.progress)
     return _result(walk, given, p, candidates, preselected, total, notes, alpha=alpha,
                    test=describe_test(test_spec), regressor=repr(reg), max_set_size=m)
 

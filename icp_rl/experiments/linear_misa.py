@@ -23,6 +23,7 @@ from tqdm.auto import tqdm
 from .._progress import show_progress
 from ..abstractions import select_causal_state
 from ..abstractions.evaluation import evaluate_linear_models, fit_linear_models
+from ..causal.results.base import ResultBase
 from ..rl.transitions import TransitionTable
 
 __all__ = ["LinearExperimentConfig", "LinearExperimentResult", "bellman_floor",
@@ -64,14 +65,35 @@ class LinearExperimentConfig:
 
 
 @dataclass
-class LinearExperimentResult:
-    """Per-seed selections and errors; ``table()`` and ``plot()`` summarise them."""
+class LinearExperimentResult(ResultBase):
+    """Per-seed selections and errors; ``table()``, ``summary()`` and ``plot()`` summarise
+    them.
+
+    Attributes
+    ----------
+    config : LinearExperimentConfig
+    selected : list of list of str
+        The state selected by linear MISA, per seed.
+    errors : dict
+        ``errors[abstraction][metric]``: per seed, per test value of x3, the mean squared
+        error of the models fitted on ``"phi"`` (the selected state) or ``"all"`` (all of
+        x); metrics ``reward_mse``, ``dynamics_mse`` and ``bellman_mse``.
+    training_range_x3 : (float, float)
+        The range of x3 over all training transitions.
+    notes : tuple of str
+        What the run wants the reader to know (empty unless given).
+
+    The result follows the contract of
+    [`ResultBase`][icp_rl.causal.results.base.ResultBase]: ``to_frame`` has one row per
+    ``(seed, abstraction, x3)``, ``summary_frame`` one per ``(abstraction, x3)``.
+    """
 
     config: LinearExperimentConfig
     selected: list[list[str]] = field(default_factory=list)
     # errors[abstraction][metric] -> array (n_seeds, n_test_values)
     errors: dict[str, dict[str, list[list[float]]]] = field(default_factory=dict)
     training_range_x3: tuple[float, float] = (0.0, 0.0)
+    notes: tuple[str, ...] = ()
 
     def summary_arrays(self) -> dict[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
         out: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
@@ -121,13 +143,87 @@ class LinearExperimentResult:
         with open(path, "w") as fh:
             json.dump(self.to_dict(), fh, indent=1)
 
-    def plot(self, path: str | None = None):
-        """Error against the intervened value of x3, on phi(x) and on x (log scale)."""
+    def summary(self) -> str:
+        """A readable account: the sizes, the selections and ``table()``.
+
+        Examples
+        --------
+        >>> print(LinearExperimentResult(LinearExperimentConfig(n_seeds=2)).summary())
+        Linear MISA experiment (Zhang, Lyle et al. 2020, Section 6.1.1)
+          seeds: 0 of 2   transitions per training environment: 3000, per test environment: 2000
+          alpha: 0.05   gamma: 0.9
+          not run: no seed has finished
+        """
+        cfg = self.config
+        lines = ["Linear MISA experiment (Zhang, Lyle et al. 2020, Section 6.1.1)",
+                 f"  seeds: {len(self.selected)} of {cfg.n_seeds}   transitions per training "
+                 f"environment: {cfg.steps_per_environment}, per test environment: "
+                 f"{cfg.test_steps}",
+                 f"  alpha: {cfg.alpha:g}   gamma: {cfg.gamma:g}"]
+        if not self.selected:
+            lines.append("  not run: no seed has finished")
+        else:
+            lo, hi = self.training_range_x3
+            lines += [f"  selected exactly {{x1, x2}} in {100 * self.selection_rate():.0f}% "
+                      f"of seeds   training range of x3: [{lo:.2f}, {hi:.2f}]",
+                      "  mean squared error, mean [10%, 90% quantile] over seeds, in test "
+                      "environments x3 := v:"]
+            lines += ["  " + row for row in self.table().splitlines()]
+        lines.extend(f"  note: {n}" for n in self.notes)
+        return "\n".join(lines)
+
+    def to_frame(self):
+        """One row per seed, abstraction (``"phi"``, ``"all"``) and test value ``x3`` (a
+        pandas DataFrame with that index): the errors ``reward_mse``, ``dynamics_mse``,
+        ``bellman_mse`` and the seed's ``selected`` state (names joined by ", ")."""
+        import pandas as pd
+
+        rows, index = [], []
+        for seed, state in enumerate(self.selected):
+            for abstraction, metrics in self.errors.items():
+                for i, v in enumerate(self.config.test_values):
+                    index.append((seed, abstraction, float(v)))
+                    rows.append({**{m: float(metrics[m][seed][i]) for m in METRICS},
+                                 "selected": ", ".join(state)})
+        return pd.DataFrame(rows, columns=[*METRICS, "selected"],
+                            index=pd.MultiIndex.from_tuples(
+                                index, names=["seed", "abstraction", "x3"]))
+
+    def summary_frame(self):
+        """The numbers of ``table()`` and ``plot()``: one row per abstraction and test
+        value ``x3``; per metric its mean, 10% and 90% quantiles over seeds (columns
+        ``<metric>_mean``, ``<metric>_q10``, ``<metric>_q90``)."""
+        import pandas as pd
+
+        columns = [f"{m}_{s}" for m in METRICS for s in ("mean", "q10", "q90")]
+        rows, index = [], []
+        if self.selected:
+            for abstraction in self.errors:
+                bands = [self.band(abstraction, m) for m in METRICS]
+                for i, v in enumerate(self.config.test_values):
+                    index.append((abstraction, float(v)))
+                    rows.append([float(b[k][i]) for b in bands for k in range(3)])
+        return pd.DataFrame(rows, columns=columns, index=pd.MultiIndex.from_tuples(
+            index, names=["abstraction", "x3"]))
+
+    def plot(self, path: str | None = None, *, ax=None):
+        """Error against the intervened value of x3, on phi(x) and on x (log scale).
+
+        ``ax``: three Axes (reward, next causal state, value), or None for a new figure;
+        ``path`` (the first positional argument, unlike the other results) saves the figure
+        there. Returns the Axes.
+        """
         from ..causal.plots import finish, pyplot
 
-        plt = pyplot()
         v = np.asarray(self.config.test_values)
-        fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+        if ax is None:
+            fig, axes = pyplot().subplots(1, 3, figsize=(12, 3.6))
+        else:
+            axes = np.ravel(np.asarray(ax, dtype=object))
+            if len(axes) != len(METRICS):
+                raise ValueError(f"ax must hold {len(METRICS)} Axes (one per metric), got "
+                                 f"{len(axes)}")
+            fig = axes[0].figure
         titles = {"reward_mse": "reward model", "dynamics_mse": "next causal state",
                   "bellman_mse": "value (Bellman error)"}
         for ax, metric in zip(axes, METRICS):

@@ -1,11 +1,11 @@
 """Table inputs, recognised once and read in one pass: Parquet in record batches, Dask per
 partition, DataFrames in chunks, mappings ``{environment: table}`` member by member.
 
-[`open_source`][icp_rl.io.kinds.open_source] recognises an input (the kinds and their order
+[`open_source`][icp_rl.io.open_source] recognises an input (the kinds and their order
 are in [`icp_rl.io.kinds`][icp_rl.io.kinds]) and returns a
-[`DataSource`][icp_rl.io.source.DataSource]: its column names, a description for messages,
+[`DataSource`][icp_rl.io.DataSource]: its column names, a description for messages,
 per-environment moments of named columns in one pass
-([`SourceMoments`][icp_rl.io.accumulate.SourceMoments]; the linear ICP tests run on those)
+([`SourceMoments`][icp_rl.io.SourceMoments]; the linear ICP tests run on those)
 and, where the data allow, its rows as a DataFrame. pyarrow (the ``io`` extra) and dask
 (the ``dask`` extra) are imported only when a source of theirs is read.
 """

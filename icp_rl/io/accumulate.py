@@ -130,7 +130,7 @@ class PartialMoments:
 
 
 class Accumulation:
-    """Chunks of rows in, [`SourceMoments`][icp_rl.io.accumulate.SourceMoments] out."""
+    """Chunks of rows in, [`SourceMoments`][icp_rl.io.SourceMoments] out."""
 
     def __init__(self, columns: Sequence[str]):
         self.columns = tuple(columns)

@@ -1,4 +1,4 @@
-"""A ``dask.dataframe.DataFrame`` as a [`DataSource`][icp_rl.io.source.DataSource]: moments per
+"""A ``dask.dataframe.DataFrame`` as a [`DataSource`][icp_rl.io.DataSource]: moments per
 partition where the partition lives, merged by a tree reduction
 ([`dask_frame_moments`][icp_rl.io.dask_moments.dask_frame_moments])."""
 

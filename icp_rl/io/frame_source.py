@@ -1,4 +1,4 @@
-"""A pandas DataFrame as a [`DataSource`][icp_rl.io.source.DataSource]: rows in memory, read
+"""A pandas DataFrame as a [`DataSource`][icp_rl.io.DataSource]: rows in memory, read
 in chunks of ``CHUNK_ROWS`` rows (one chunk copied at a time)."""
 
 from __future__ import annotations

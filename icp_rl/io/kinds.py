@@ -1,7 +1,7 @@
 """Recognising table inputs, in one place: ``open_source`` and the registry of kinds.
 
 Every table input of icp_rl is recognised here, once, by the first kind in
-[`source_kinds()`][icp_rl.io.kinds.source_kinds] whose predicate accepts it:
+[`source_kinds()`][icp_rl.io.source_kinds] whose predicate accepts it:
 
 1. ``dataframe``: a pandas DataFrame;
 2. ``parquet``: a Parquet file, directory or glob (str or Path; ``key=value``
@@ -10,11 +10,11 @@ Every table input of icp_rl is recognised here, once, by the first kind in
 4. ``dask``: a ``dask.dataframe.DataFrame``;
 5. ``mapping``: a mapping ``{environment label: table}`` whose every value is one of the
    other kinds (the label is the environment of the table's rows);
-6. the kinds registered with [`register_source_kind`][icp_rl.io.kinds.register_source_kind],
+6. the kinds registered with [`register_source_kind`][icp_rl.io.register_source_kind],
    in order of registration (packages above ``icp_rl.io``, e.g. replay buffers of RL
    libraries, add theirs so).
 
-An already open [`DataSource`][icp_rl.io.source.DataSource] is returned as it is. No
+An already open [`DataSource`][icp_rl.io.DataSource] is returned as it is. No
 predicate imports pyarrow or dask; an input no kind accepts is one ``TypeError`` listing
 the kinds.
 """
@@ -42,7 +42,7 @@ class SourceKind:
     """A kind of table input: a name, words for messages, a predicate and an opener.
 
     ``opener(obj, environment=name_or_None, layout=layout_or_None)`` returns a
-    [`DataSource`][icp_rl.io.source.DataSource]; ``environment`` is the name of the
+    [`DataSource`][icp_rl.io.DataSource]; ``environment`` is the name of the
     column of environment labels that the caller asked for.
     """
 
@@ -170,7 +170,7 @@ def _environment_name(layout: Any, environment: Any) -> str | None:
 
 def open_source(obj: Any, *, layout: Any = None, environment: str | None = None
                 ) -> DataSource:
-    """Recognise a table input and open it as a [`DataSource`][icp_rl.io.source.DataSource].
+    """Recognise a table input and open it as a [`DataSource`][icp_rl.io.DataSource].
 
     Parameters
     ----------

@@ -1,13 +1,13 @@
-"""``DataSource``: what every table input becomes once [`open_source`][icp_rl.io.kinds.open_source]
+"""``DataSource``: what every table input becomes once [`open_source`][icp_rl.io.open_source]
 has recognised it.
 
 A source knows its column names, describes itself for messages, reduces named columns to
-per-environment moments in one pass ([`SourceMoments`][icp_rl.io.accumulate.SourceMoments])
+per-environment moments in one pass ([`SourceMoments`][icp_rl.io.SourceMoments])
 and, where the data allow, hands over its rows as a DataFrame. The implementations are
-[`FrameSource`][icp_rl.io.frame_source.FrameSource] (pandas),
-[`ParquetSource`][icp_rl.io.parquet.ParquetSource] (files, directories, globs, pyarrow
-Datasets, Hive partitions included), [`DaskSource`][icp_rl.io.dask_source.DaskSource] and
-[`MappingSource`][icp_rl.io.mapping_source.MappingSource] (one table per environment).
+[`FrameSource`][icp_rl.io.FrameSource] (pandas),
+[`ParquetSource`][icp_rl.io.ParquetSource] (files, directories, globs, pyarrow
+Datasets, Hive partitions included), [`DaskSource`][icp_rl.io.DaskSource] and
+[`MappingSource`][icp_rl.io.MappingSource] (one table per environment).
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ class DataSource(ABC):
 
     Subclasses implement ``column_names``, ``describe`` and ``source_moments`` (and
     ``to_frame`` where the rows can be had). Open one with
-    [`open_source`][icp_rl.io.kinds.open_source] rather than directly.
+    [`open_source`][icp_rl.io.open_source] rather than directly.
 
     Parameters
     ----------

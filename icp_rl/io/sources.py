@@ -1,4 +1,4 @@
-"""Thin functions over [`open_source`][icp_rl.io.kinds.open_source], for the modules that
+"""Thin functions over [`open_source`][icp_rl.io.open_source], for the modules that
 ask one question of a table input: is it a table, its columns, its description, the
 per-environment moments of named columns.
 

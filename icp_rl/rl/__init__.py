@@ -1,6 +1,10 @@
 """Reinforcement-learning adapters: replay buffers and logged datasets to transition tables.
 
-Environments live in [`icp_rl.rl.envs`][icp_rl.rl.envs] (needs the ``rl`` extra, gymnasium).
+Importing this package registers the replay buffers, ``TransitionTable`` and HDF5 episode
+files as kinds of [`icp_rl.io.open_source`][icp_rl.io.open_source]
+([`icp_rl.rl.sources`][icp_rl.rl.sources]), so every entry point recognises them in the
+same place. Environments live in [`icp_rl.rl.envs`][icp_rl.rl.envs] (needs the ``rl`` extra,
+gymnasium).
 """
 
 from .adapters import (
@@ -23,12 +27,15 @@ from .logged import (
     moment_records,
     transition_moments,
 )
+from .sources import EpisodeSource, TransitionSource
 from .transitions import TransitionTable, one_hot_actions
 
 __all__ = [
     "TransitionTable",
     "TransitionLayout",
     "TransitionMoments",
+    "TransitionSource",
+    "EpisodeSource",
     "transition_moments",
     "moment_records",
     "from_moment_records",

@@ -20,11 +20,7 @@ from .adapters.minari_data import _EPISODE_ATTRS, is_minari_source
 from .layout import TransitionLayout
 from .moments import TransitionMoments
 
-__all__ = ["episode_moments", "is_episode_source", "hdf5_episodes"]
-
-
-def is_episode_source(obj: Any) -> bool:
-    return is_minari_source(obj)
+__all__ = ["episode_moments", "hdf5_episodes"]
 
 
 class _Episode:

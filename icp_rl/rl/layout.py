@@ -3,10 +3,10 @@
 One row per transition: ``obs_<name>`` for each state variable, ``next_obs_<name>`` for
 its next value, ``action_<name>`` for each action dimension (numbers, entered as they
 are: one-hot encode discrete actions first, as
-[`TransitionTable.to_dataframe`][icp_rl.rl.transitions.TransitionTable.to_dataframe]
+[`TransitionTable.to_dataframe`][icp_rl.rl.TransitionTable.to_dataframe]
 does), ``reward``, ``environment`` (the label), and optionally ``episode``,
 ``terminated`` and ``truncated``. Every name can be changed through
-[`TransitionLayout`][icp_rl.rl.layout.TransitionLayout].
+[`TransitionLayout`][icp_rl.rl.TransitionLayout].
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ __all__ = ["TransitionLayout", "ResolvedLayout"]
 
 @dataclass(frozen=True)
 class ResolvedLayout:
-    """The columns of one source in a [`TransitionLayout`][icp_rl.rl.layout.TransitionLayout]."""
+    """The columns of one source in a [`TransitionLayout`][icp_rl.rl.TransitionLayout]."""
 
     state_names: tuple[str, ...]
     action_names: tuple[str, ...]

@@ -1,6 +1,6 @@
 """The per-environment moments of logged transitions: what linear MISA reads.
 
-[`TransitionMoments`][icp_rl.rl.logged.TransitionMoments] is what every reader of logged
+[`TransitionMoments`][icp_rl.rl.TransitionMoments] is what every reader of logged
 transitions returns (tables, frames and files in [`icp_rl.rl.logged`][icp_rl.rl.logged],
 episodes in [`icp_rl.rl.episodes`][icp_rl.rl.episodes]), so it sits below all of them.
 """

@@ -1,10 +1,10 @@
 """Transition tables to and from DataFrames and Parquet files in the transition layout.
 
 The engine of
-[`TransitionTable.to_dataframe`][icp_rl.rl.transitions.TransitionTable.to_dataframe],
-[`to_parquet`][icp_rl.rl.transitions.TransitionTable.to_parquet],
-[`from_dataframe`][icp_rl.rl.transitions.TransitionTable.from_dataframe] and
-[`read_parquet`][icp_rl.rl.transitions.TransitionTable.read_parquet]. Tables are read by
+[`TransitionTable.to_dataframe`][icp_rl.rl.TransitionTable.to_dataframe],
+[`to_parquet`][icp_rl.rl.TransitionTable.to_parquet],
+[`from_dataframe`][icp_rl.rl.TransitionTable.from_dataframe] and
+[`read_parquet`][icp_rl.rl.TransitionTable.read_parquet]. Tables are read by
 their attributes, and what is read from a frame comes back as the arguments that build a
 table, so this module sits below [`icp_rl.rl.transitions`][icp_rl.rl.transitions] and does
 not import it.

@@ -378,11 +378,11 @@ class TransitionTable:
     # ------------------------------------------------------ files and frames
     def to_dataframe(self) -> pd.DataFrame:
         """One row per transition in the layout the CLI and
-        [`from_dataframe`][icp_rl.rl.transitions.TransitionTable.from_dataframe] read.
+        [`from_dataframe`][icp_rl.rl.TransitionTable.from_dataframe] read.
 
         Columns ``obs_<name>``, ``action_<name>``, ``reward``, ``next_obs_<name>``,
         ``environment``, ``episode``, ``terminated``, ``truncated`` (see
-        [`icp_rl.rl.TransitionLayout`][icp_rl.rl.layout.TransitionLayout]).
+        [`icp_rl.rl.TransitionLayout`][icp_rl.rl.TransitionLayout]).
 
         Examples
         --------
@@ -399,28 +399,28 @@ class TransitionTable:
 
     def to_parquet(self, path: Any, **kwargs: Any) -> None:
         """Write the table to a Parquet file in the
-        [`to_dataframe`][icp_rl.rl.transitions.TransitionTable.to_dataframe] layout (needs
+        [`to_dataframe`][icp_rl.rl.TransitionTable.to_dataframe] layout (needs
         pyarrow, the ``io`` extra); ``kwargs`` go to ``pyarrow.parquet.write_table``
         (e.g. ``row_group_size``). Read it back with
-        [`read_parquet`][icp_rl.rl.transitions.TransitionTable.read_parquet], stream it
-        into [`icp_rl.select_causal_state`][icp_rl.abstractions.linear_misa.select_causal_state],
+        [`read_parquet`][icp_rl.rl.TransitionTable.read_parquet], stream it
+        into [`icp_rl.select_causal_state`][icp_rl.select_causal_state],
         or pass it to ``icp-rl select-state``."""
         table_to_parquet(self, path, **kwargs)
 
     @classmethod
     def from_dataframe(cls, df: pd.DataFrame, **layout: Any) -> TransitionTable:
         """A table from a DataFrame in the
-        [`to_dataframe`][icp_rl.rl.transitions.TransitionTable.to_dataframe] layout; ``layout``
+        [`to_dataframe`][icp_rl.rl.TransitionTable.to_dataframe] layout; ``layout``
         overrides the column names (see
-        [`icp_rl.rl.TransitionLayout`][icp_rl.rl.layout.TransitionLayout])."""
+        [`icp_rl.rl.TransitionLayout`][icp_rl.rl.TransitionLayout])."""
         return TransitionTable(**dataframe_fields(df, TransitionLayout(**layout)))
 
     @classmethod
     def read_parquet(cls, path: Any, **layout: Any) -> TransitionTable:
         """Load a Parquet file, directory or glob written by
-        [`to_parquet`][icp_rl.rl.transitions.TransitionTable.to_parquet] (or in its
+        [`to_parquet`][icp_rl.rl.TransitionTable.to_parquet] (or in its
         layout) into memory. To analyse files larger than memory, pass the path to
-        [`icp_rl.select_causal_state`][icp_rl.abstractions.linear_misa.select_causal_state]
+        [`icp_rl.select_causal_state`][icp_rl.select_causal_state]
         instead, which streams it."""
         lay = TransitionLayout(**layout)
         frame, where = parquet_frame(path, lay)

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from ...causal.results.base import ResultBase
 from ...rl.transitions import TransitionTable
 from .exact import embed
 from .wasserstein import LP_MAX_CELLS, have_pot, sliced_wasserstein1, wasserstein1
@@ -120,7 +121,7 @@ class EnvironmentDiagnostics:
 
 
 @dataclass(frozen=True)
-class GeneralizationReport:
+class GeneralizationReport(ResultBase):
     """Per-environment estimates of ``J_R``, ``J_D``, ``W1`` and the paper's bounds.
 
     Attributes
@@ -132,6 +133,10 @@ class GeneralizationReport:
         Lipschitz constant of the latent dynamics model in ``z``.
     training_environments : tuple
     notes : tuple of str
+
+    The report follows the contract of
+    [`ResultBase`][icp_rl.causal.results.base.ResultBase]: ``to_frame`` has one row per
+    environment; no ``plot``.
     """
 
     environments: tuple[EnvironmentDiagnostics, ...]
@@ -174,6 +179,11 @@ class GeneralizationReport:
 
         return pd.DataFrame([asdict(r) for r in self.environments])
 
+    def summary_frame(self):
+        """Same as ``to_frame()``: the report estimates no coefficients, its table is the
+        per-environment diagnostics (``J_R``, ``J_D``, ``W1`` and the bounds)."""
+        return self.to_frame()
+
     def summary(self) -> str:
         """A readable table."""
         lines = [
@@ -191,9 +201,6 @@ class GeneralizationReport:
                 f"{r.w1:>9.4g}{r.model_error_bound:>10.4g}")
         lines.extend(f"  note: {n}" for n in self.notes)
         return "\n".join(lines)
-
-    def __str__(self) -> str:
-        return self.summary()
 
 
 def _subsample(Z: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:

@@ -1,11 +1,11 @@
 """The 1-Wasserstein distance between weighted point sets (Euclidean ground metric).
 
-* [`wasserstein1`][icp_rl.abstractions.bounds.wasserstein.wasserstein1] with
+* [`wasserstein1`][icp_rl.abstractions.bounds.wasserstein1] with
   ``method="lp"``: the transportation linear programme solved by
   scipy's HiGHS (``scipy.optimize.linprog``), exact; the reference.
 * ``method="pot"``: POT's network simplex (``ot.emd2``, optional extra ``icp_rl[ot]``), exact
   and much faster on large samples.
-* [`sliced_wasserstein1`][icp_rl.abstractions.bounds.wasserstein.sliced_wasserstein1]:
+* [`sliced_wasserstein1`][icp_rl.abstractions.bounds.sliced_wasserstein1]:
   the mean over random directions of the 1-d distance between
   the projected samples (exact in 1-d by sorting). Projections are 1-Lipschitz, so it is a
   *lower bound* of ``W1``; in one dimension it equals ``W1``. It is what ``"auto"`` falls

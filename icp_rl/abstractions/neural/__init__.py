@@ -3,15 +3,15 @@ and the baselines of the paper's rich-observation experiment. Needs PyTorch
 (``pip install icp_rl[neural]``; on CPU ``pip install torch==2.13.0``); this is the only part
 of ``icp_rl`` that imports torch.
 
-* [`MISAConfig`][icp_rl.abstractions.neural.config.MISAConfig]: hyper-parameters and loss weights;
-* [`NeuralMISA`][icp_rl.abstractions.neural.misa.NeuralMISA]: invariant encoder ``phi``,
+* [`MISAConfig`][icp_rl.abstractions.neural.MISAConfig]: hyper-parameters and loss weights;
+* [`NeuralMISA`][icp_rl.abstractions.neural.NeuralMISA]: invariant encoder ``phi``,
   per-environment encoders ``psi_e``, latent
   dynamics ``f_s`` and ``f_eta^e``, decoder, reward model and adversarial environment
   classifier, trained on ``J_D + alpha_R J_R - alpha_C H(C(phi))`` (the paper's objective,
   ``MISAConfig.paper()``) or a variant (conditional adversary, gradient reversal, L1 on z);
-* [`SingleEnvironmentMISA`][icp_rl.abstractions.neural.baselines.SingleEnvironmentMISA],
-  [`PooledModel`][icp_rl.abstractions.neural.baselines.PooledModel],
-  [`IRMModel`][icp_rl.abstractions.neural.baselines.IRMModel]: baselines with the
+* [`SingleEnvironmentMISA`][icp_rl.abstractions.neural.SingleEnvironmentMISA],
+  [`PooledModel`][icp_rl.abstractions.neural.PooledModel],
+  [`IRMModel`][icp_rl.abstractions.neural.IRMModel]: baselines with the
   same interface (``fit``, ``encode``, ``model_error``, ``evaluate``, ``save``/``load``).
 
 Examples

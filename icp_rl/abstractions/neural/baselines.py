@@ -1,14 +1,14 @@
 """Baselines of the paper's rich-observation experiment (Sec. 6.1.2), with the interface of
-[`NeuralMISA`][icp_rl.abstractions.neural.misa.NeuralMISA] (``fit``, ``encode``, ``model_error``,
+[`NeuralMISA`][icp_rl.abstractions.neural.NeuralMISA] (``fit``, ``encode``, ``model_error``,
 ``evaluate``, ``save``/``load``):
 
-* [`SingleEnvironmentMISA`][icp_rl.abstractions.neural.baselines.SingleEnvironmentMISA] ("MISA - 1
+* [`SingleEnvironmentMISA`][icp_rl.abstractions.neural.SingleEnvironmentMISA] ("MISA - 1
   env"): MISA trained on one environment only;
-* [`PooledModel`][icp_rl.abstractions.neural.baselines.PooledModel] ("Baseline - 1 decoder"): one
+* [`PooledModel`][icp_rl.abstractions.neural.PooledModel] ("Baseline - 1 decoder"): one
   encoder, latent dynamics, reward model
   and one decoder from ``z'`` to ``x'`` fitted on all environments pooled, with no
   environment-specific parts and no classifier;
-* [`IRMModel`][icp_rl.abstractions.neural.baselines.IRMModel]: the pooled model with the IRMv1
+* [`IRMModel`][icp_rl.abstractions.neural.IRMModel]: the pooled model with the IRMv1
   penalty of Arjovsky et al. (2019) on each
   environment's dynamics and reward risks.
 """
@@ -53,7 +53,7 @@ class SingleEnvironmentMISA(NeuralMISA):
     Parameters
     ----------
     observation_shape, action_dim, config
-        As for [`NeuralMISA`][icp_rl.abstractions.neural.misa.NeuralMISA].
+        As for [`NeuralMISA`][icp_rl.abstractions.neural.NeuralMISA].
     n_environments : int, optional
         Accepted for a uniform constructor; ignored (the model holds one environment).
     environment : label, optional
@@ -102,7 +102,7 @@ class PooledModel(_NeuralModel):
 
     Losses (standardised units, batches balanced over environments): ``dynamics``
     ``(dec(f_s(a, phi(x))) - x')^2``, ``reward``, ``latent`` and ``reconstruction``
-    (``dec(phi(x))`` vs ``x``) as for [`NeuralMISA`][icp_rl.abstractions.neural.misa.NeuralMISA],
+    (``dec(phi(x))`` vs ``x``) as for [`NeuralMISA`][icp_rl.abstractions.neural.NeuralMISA],
     weighted by ``dynamics_weight``, ``alpha_R``, ``latent_weight`` and
     ``reconstruction_weight``; ``total`` is their weighted sum. ``alpha_C``,
     ``classifier_weight`` and ``h_dim`` are unused.
@@ -110,7 +110,7 @@ class PooledModel(_NeuralModel):
     Parameters
     ----------
     observation_shape, action_dim, config
-        As for [`NeuralMISA`][icp_rl.abstractions.neural.misa.NeuralMISA].
+        As for [`NeuralMISA`][icp_rl.abstractions.neural.NeuralMISA].
     n_environments : int, optional
         Most environments ``fit`` accepts (default: no limit); the networks do not depend
         on it.
@@ -198,7 +198,7 @@ class IRMModel(PooledModel):
     ``mean_e R_e + reconstruction + lambda * penalty`` with ``lambda = 1`` for the first
     ``config.irm_anneal_steps`` steps and ``config.irm_weight`` afterwards (divided by
     ``lambda`` when it exceeds 1, as in the reference implementation). Logged: the terms of
-    [`PooledModel`][icp_rl.abstractions.neural.baselines.PooledModel], ``risk``, ``penalty`` and
+    [`PooledModel`][icp_rl.abstractions.neural.PooledModel], ``risk``, ``penalty`` and
     ``total``.
 
     Examples

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ...causal.results.icp import json_label
+from ...causal.results.base import json_label
 from ...rl.transitions import TransitionTable
 from ..linear_misa import as_environment_table
 
@@ -37,7 +37,7 @@ def _check_sizes(name: str, value: Any, *, allow_empty: bool = True) -> tuple[in
 
 @dataclass(frozen=True)
 class MISAConfig:
-    """Configuration of [`NeuralMISA`][icp_rl.abstractions.neural.misa.NeuralMISA] (and the
+    """Configuration of [`NeuralMISA`][icp_rl.abstractions.neural.NeuralMISA] (and the
     baselines).
 
     The objective of one training step is (Zhang, Lyle et al. 2020, eq. 5, plus optional

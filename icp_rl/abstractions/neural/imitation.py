@@ -17,10 +17,10 @@ its baselines, trained on expert ``(observation, action)`` pairs of several envi
   behaviour cloning with the IRMv1 penalty (Arjovsky et al. 2019) on each environment's
   action risk.
 
-The data are [`TransitionTable`][icp_rl.rl.transitions.TransitionTable]s as for the model
+The data are [`TransitionTable`][icp_rl.rl.TransitionTable]s as for the model
 classes (observations flattened; actions are the expert's labels). All classes add
 ``predict_actions`` and ``action_error`` to the interface of
-[`NeuralMISA`][icp_rl.abstractions.neural.misa.NeuralMISA] (``fit``, ``encode``, ``save``/``load``
+[`NeuralMISA`][icp_rl.abstractions.neural.NeuralMISA] (``fit``, ``encode``, ``save``/``load``
 with ``weights_only=True``).
 """
 
@@ -147,7 +147,7 @@ class MISABehaviourCloning(_ActionHead, NeuralMISA):
     """Neural MISA with an action head on the invariant latent (the paper's imitation model).
 
     Each step is one step of Algorithm 2 (see
-    [`NeuralMISA`][icp_rl.abstractions.neural.misa.NeuralMISA]) whose shared objective
+    [`NeuralMISA`][icp_rl.abstractions.neural.NeuralMISA]) whose shared objective
     (``phi``, ``f_s``, decoder, reward model and now ``pi``) also holds
     ``action = bc_weight * mse(pi(phi(x)), a)``; the environment classifier's entropy keeps
     ``phi`` from encoding which environment (camera) an observation came from, and the
@@ -156,7 +156,7 @@ class MISABehaviourCloning(_ActionHead, NeuralMISA):
     Parameters
     ----------
     observation_shape, action_dim, n_environments, config
-        As for [`NeuralMISA`][icp_rl.abstractions.neural.misa.NeuralMISA].
+        As for [`NeuralMISA`][icp_rl.abstractions.neural.NeuralMISA].
     head_hidden : sequence of int
         Hidden widths of the action head (ReLU MLP).
     bc_weight : float
@@ -232,7 +232,7 @@ class PooledBehaviourCloning(_PooledHead, PooledModel):
     Parameters
     ----------
     observation_shape, action_dim, config
-        As for [`NeuralMISA`][icp_rl.abstractions.neural.misa.NeuralMISA].
+        As for [`NeuralMISA`][icp_rl.abstractions.neural.NeuralMISA].
     n_environments : int, optional
         Most environments ``fit`` accepts (default: no limit).
     head_hidden, bc_weight

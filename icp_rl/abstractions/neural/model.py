@@ -385,7 +385,7 @@ def misa_step(net: MISANetwork, b: Batch, cfg: MISAConfig,
               alpha_c: float | None = None,
               auxiliary: Callable[[torch.Tensor, Batch], dict[str, torch.Tensor]] | None = None
               ) -> dict[str, torch.Tensor]:
-    """One step of Algorithm 2 (see [`NeuralMISA`][icp_rl.abstractions.neural.misa.NeuralMISA]);
+    """One step of Algorithm 2 (see [`NeuralMISA`][icp_rl.abstractions.neural.NeuralMISA]);
     ``update(name, loss)`` steps optimiser ``name`` ("env", "shared", "classifier") on
     ``loss``; ``alpha_c`` is this step's adversarial weight (default ``cfg.alpha_C``);
     ``auxiliary(z, batch)``, when given, returns further named terms on ``z = phi(x)`` (e.g.

@@ -10,14 +10,13 @@ not available here; use [`icp_rl.icp`][icp_rl.causal.icp] on the rows for those.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from numbers import Integral
 
 import numpy as np
 
-from .._validation import check_alpha, check_environment_sizes, check_max_set_size
-from ..invariance.registry import resolve_test
+from .._validation import check_environment_sizes, check_max_set_size
 from ..moments import EnvironmentMoments
-from ..preselection import PRESELECTION_METHODS, preselect
+from ..options import check_options
+from ..preselection import preselect
 from ..results.icp import ICPResult
 from ._restrict import expand_result, resolve_candidates
 from .linear import icp_from_moments
@@ -70,9 +69,9 @@ def icp_from_block(
         Used in error messages.
     alpha, test, max_set_size, gof, stop_if_empty, progress, candidates, preselection,
     max_preselected
-        As in [`icp_rl.icp`][icp_rl.causal.icp]; ``test`` is ``"approximate"`` or
-        ``"exact"`` and
-        ``preselection`` ``"lasso"`` or ``"boosting"`` (the others need the rows).
+        As in [`icp_rl.icp`][icp_rl.causal.icp] (checked as there); ``test`` is
+        ``"approximate"`` or ``"exact"`` and ``preselection`` ``"lasso"`` or ``"boosting"``
+        (the others need the rows).
     rows : callable, optional
         ``rows(columns, response) -> (X, y, codes)``: the rows of those columns of ``Z``
         (codes in the moments' environment order), called only when some set's Gram fit
@@ -97,18 +96,14 @@ def icp_from_block(
     ...                feature_names=["x1", "x2"]).causal_names
     ('x1',)
     """
-    alpha = check_alpha(alpha)
-    test_spec = resolve_test(test)
-    if callable(test_spec) or test_spec == "robust":
+    alpha, opts = check_options(
+        "icp_from_block", alpha=alpha, test=test, max_set_size=max_set_size, gof=gof,
+        stop_if_empty=stop_if_empty, progress=progress, preselection=preselection,
+        max_preselected=max_preselected)
+    if callable(opts.test) or opts.test == "robust":
         raise ValueError(f"test={test!r} needs the rows (residuals), which moments do not "
                          "keep; use test='approximate' or 'exact', or run icp_rl.icp on the "
                          "rows")
-    if preselection is not None and preselection not in PRESELECTION_METHODS:
-        raise ValueError(f"unknown preselection {preselection!r}; valid: "
-                         f"{list(PRESELECTION_METHODS)} or None")
-    if preselection == "stability":
-        raise ValueError("preselection='stability' resamples the rows, which moments do not "
-                         "keep; use 'lasso' or 'boosting', or run icp_rl.icp on the rows")
     labels = tuple(labels)
     predictors, covariates = list(predictors), list(covariates)
     feature_names = tuple(feature_names)
@@ -130,32 +125,28 @@ def icp_from_block(
     if not pooled_var > 0:
         raise ValueError(f"{response_name} is constant; ICP needs a response that varies")
     p = len(predictors)
-    m = check_max_set_size(max_set_size, p)
+    m = check_max_set_size(opts.max_set_size, p)
     chosen = resolve_candidates(candidates, feature_names)
     n_candidates = len(chosen)
     note = None
-    if preselection is not None and len(chosen) > max_preselected:
-        if isinstance(max_preselected, bool) or not isinstance(max_preselected, Integral) \
-                or max_preselected < 1:
-            raise ValueError(f"max_preselected must be a positive integer, got "
-                             f"{max_preselected!r}")
+    if opts.preselection is not None and len(chosen) > opts.max_preselected:
         cols = [predictors[j] for j in chosen] + [response]
         pooled = moments.select(np.asarray(cols)).pooled()
         raw = pooled.raw_comoment()
         gram, cross = raw[:-1, :-1], raw[:-1, -1]
-        picked = preselect(preselection, gram, cross, pooled.n, int(max_preselected))
+        picked = preselect(opts.preselection, gram, cross, pooled.n, opts.max_preselected)
         chosen = [chosen[j] for j in picked]
-        note = (f"{preselection} preselection kept {len(chosen)} of {n_candidates} "
+        note = (f"{opts.preselection} preselection kept {len(chosen)} of {n_candidates} "
                 "candidates")
     restricted = len(chosen) < p
     if restricted:
-        m = min(m, len(chosen)) if max_set_size is not None else len(chosen)
+        m = min(m, len(chosen)) if opts.max_set_size is not None else len(chosen)
     columns = [predictors[j] for j in chosen] + covariates
     block = moments.select(np.asarray(columns + [response]))
     names = tuple(feature_names[j] for j in chosen)
-    result = icp_from_moments(block, names, labels, alpha=alpha, test=test_spec,
-                              max_set_size=m, gof=gof, stop_if_empty=stop_if_empty,
-                              progress=progress, n_covariates=len(covariates),
+    result = icp_from_moments(block, names, labels, alpha=alpha, test=opts.test,
+                              max_set_size=m, gof=opts.gof, stop_if_empty=opts.stop_if_empty,
+                              progress=opts.progress, n_covariates=len(covariates),
                               rows=None if rows is None else (lambda: rows(columns, response)))
     if not restricted:
         return result

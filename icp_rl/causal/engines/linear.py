@@ -22,11 +22,11 @@ from typing import NamedTuple
 import numpy as np
 
 from .. import _kernels
-from .._validation import check_alpha, check_flag, check_max_set_size
+from .._validation import check_max_set_size
 from ..invariance.linear import approximate_pvalues, callable_pvalues, exact_pvalues
-from ..invariance.registry import resolve_test
 from ..invariance.robust import robust_pvalues
 from ..moments import EnvironmentMoments
+from ..options import check_options
 from ..results.icp import ICPResult
 from ..search.sets import SetPValues, combination_chunks, count_subsets
 from ..search.walk import (
@@ -78,17 +78,49 @@ def icp_from_moments(
     codes, or a function returning them when first needed) is needed for a callable or
     ``"robust"`` test; with it, sets whose Gram-matrix fit has lost digits (near-collinear
     columns, near-exact fits) are refitted by QR from the rows, and without it they are
-    listed in the result's notes. See
-    [`icp`][icp_rl.causal.icp] for the rest.
+    listed in the result's notes.
+
+    Parameters
+    ----------
+    moments : EnvironmentMoments
+        Of ``[X, (covariates,) y]``, one entry per environment.
+    feature_names : sequence of str
+        The names of the columns of X.
+    labels : sequence
+        The environment labels, one per entry of ``moments.per_environment``.
+    alpha, test, max_set_size, gof, stop_if_empty, progress
+        As in [`icp`][icp_rl.causal.icp] (checked as there).
+    rows : tuple (X, y, codes) or callable, optional
+        The rows ``[X, C]``, y and the environment codes, or a function returning them
+        when first needed.
+    n_covariates : int, default 0
+        How many of the moments' columns after X are covariates.
+
+    Returns
+    -------
+    ICPResult
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from icp_rl.causal import EnvironmentMoments, icp_from_moments
+    >>> rng = np.random.default_rng(1)
+    >>> env = np.repeat([0, 1, 2], 300)
+    >>> x1 = rng.normal(size=900) + env
+    >>> y = 2.0 * x1 + rng.normal(size=900)
+    >>> x2 = y + rng.normal(size=900) + 2 * (env == 2)
+    >>> stats = EnvironmentMoments.from_arrays(np.column_stack([x1, x2]), y, env, 3)
+    >>> icp_from_moments(stats, ["x1", "x2"], [0, 1, 2]).causal_names
+    ('x1',)
     """
-    alpha = check_alpha(alpha)
-    stop_if_empty = check_flag(stop_if_empty, "stop_if_empty")
-    progress = check_flag(progress, "progress", allow_none=True)
-    test_spec = resolve_test(test)
-    gof = max(0.01, alpha) if gof is None else check_alpha(gof, "gof")
+    alpha, opts = check_options(
+        "icp_from_moments", alpha=alpha, test=test, max_set_size=max_set_size, gof=gof,
+        stop_if_empty=stop_if_empty, progress=progress)
+    test_spec, gof, stop_if_empty, progress = (opts.test, opts.gof_level(alpha),
+                                               opts.stop_if_empty, opts.progress)
     feature_names = tuple(feature_names)
     p = len(feature_names)
-    m = check_max_set_size(max_set_size, p)
+    m = check_max_set_size(opts.max_set_size, p)
     sizes = moments.sizes
     rows = _rows_for_test(rows, test_spec, len(sizes))
     total, c = _check_search_size(moments, p, m, n_covariates, test_spec)

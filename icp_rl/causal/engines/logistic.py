@@ -27,23 +27,16 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from numbers import Integral
 
 import numpy as np
 import pandas as pd
 from scipy import special
 
 from .._linalg import backward_solve, batched_cholesky, forward_solve, inverse_diagonal
-from .._validation import (
-    ValidatedData,
-    check_alpha,
-    check_flag,
-    check_max_set_size,
-    validate_icp_data,
-)
+from .._validation import ValidatedData, check_max_set_size, validate_icp_data
 from ..invariance.linear import callable_pvalues, welch_pvalues
-from ..invariance.registry import resolve_test
 from ..moments import power_of_two_scale
+from ..options import check_options
 from ..results.icp import ICPResult
 from ..search.sets import combination_chunks, count_subsets
 from ..search.walk import (
@@ -333,13 +326,17 @@ def classification_icp(
         The model is rejected when the best set's p-value is <= ``gof``; default
         ``max(0.01, alpha)``.
     stop_if_empty : bool, default False
-        Stop as soon as the intersection of the accepted sets is empty.
+        Stop as soon as the intersection of the accepted sets is empty (supersets of the
+        intersection are not skipped, unlike linear ICP's search); the estimate is exact,
+        the rest partial (``result.complete`` is False).
     progress : bool, optional
-        Show a progress bar; default: only for large searches.
+        Show a progress bar (tqdm, on stderr): True always, False never, None only for
+        large searches.
     n_bootstrap : int, default 500
-        Resamples of the bootstrap test.
+        Resamples of the bootstrap test (at least 2; checked whatever the test).
     seed : int, Generator or None, default 0
-        Seed of the bootstrap resampling (the same resamples serve every set).
+        Seed of the bootstrap resampling (the same resamples serve every set): an integer
+        >= 0, a numpy Generator or None.
 
     Returns
     -------
@@ -359,18 +356,14 @@ def classification_icp(
     >>> result.causal_names
     ('X1',)
     """
-    alpha = check_alpha(alpha)
-    stop_if_empty = check_flag(stop_if_empty, "stop_if_empty")
-    progress = check_flag(progress, "progress", allow_none=True)
-    test_spec = resolve_test(test, "logistic")
-    gof_value = max(0.01, alpha) if gof is None else check_alpha(gof, "gof")
-    if test_spec == "bootstrap" and (isinstance(n_bootstrap, bool) or not isinstance(
-            n_bootstrap, Integral) or n_bootstrap < 2):
-        raise ValueError(f"n_bootstrap must be an integer >= 2, got {n_bootstrap!r}")
+    alpha, opts = check_options(
+        "classification_icp", alpha=alpha, test=test, max_set_size=max_set_size, gof=gof,
+        stop_if_empty=stop_if_empty, progress=progress, n_bootstrap=n_bootstrap, seed=seed)
+    test_spec = opts.test
     data, levels = _binary_data(X, y, environments)
     y01 = (data.y == data.y.max()).astype(np.float64)
     p = data.X.shape[1]
-    m = check_max_set_size(max_set_size, p)
+    m = check_max_set_size(opts.max_set_size, p)
     n = len(y01)
     total = count_subsets(p, m)
     if total > MAX_EXHAUSTIVE_SETS:
@@ -380,18 +373,19 @@ def classification_icp(
         raise ValueError(f"{n} rows cannot fit sets of {m} predictors and an intercept; pass "
                          f"max_set_size <= {max(n - 2, 0)}")
     sizes = data.sizes
-    resampler = _Resampler(n, int(n_bootstrap), seed) if test_spec == "bootstrap" else None
+    resampler = (_Resampler(n, opts.n_bootstrap, opts.seed) if test_spec == "bootstrap"
+                 else None)
     accepted = AcceptedSets(p, alpha)
     tester = _ChunkTester(_LogitEngine(data.X, y01), test_spec, data.codes, sizes, resampler,
                           accepted, alpha)
     chunk = int(max(1, min(4096, (1 << 22) // (n * (m + 2)))))
-    bar = progress_bar(total, progress, "ICP (logistic)")
+    bar = progress_bar(total, opts.progress, "ICP (logistic)")
     try:
         log = walk_subsets(m, lambda s: combination_chunks(p, s, chunk), tester, accepted,
-                           total, bar, stop_if_empty=stop_if_empty)
+                           total, bar, stop_if_empty=opts.stop_if_empty)
     finally:
         bar.close()
-    result = assemble_result(log.store(p), accepted, alpha, gof_value,
+    result = assemble_result(log.store(p), accepted, alpha, opts.gof_level(alpha),
                              "logistic:" + describe_test(test_spec), m, log.complete,
                              data.feature_names, data.labels, sizes)
     return dataclasses.replace(result, notes=tester.notes(levels) + result.notes)

@@ -1,7 +1,7 @@
 """Regression tests from per-environment moments: which regressors matter for a response.
 
 Two plain statistics, both computed from
-[`EnvironmentMoments`][icp_rl.causal.moments.EnvironmentMoments]
+[`EnvironmentMoments`][icp_rl.causal.EnvironmentMoments]
 of ``Z = [X, y]`` (the last column is the response), so they need one pass over the rows
 and merge across chunks like the ICP engine's statistics:
 
@@ -27,13 +27,15 @@ non-zero residual to (near) zero and p = 1 when there was nothing left to explai
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy import stats
 
 from .._validation import encode_environments
 from ..moments import EnvironmentMoments, Moments
+from ..results.base import ResultBase, json_float
 
 __all__ = ["EXACT_FIT", "EXACT_FIT_EFFECT", "FTestResult", "environment_coefficient_pvalues",
            "environment_coefficient_test", "nested_f_test", "nested_f_test_from_moments"]
@@ -179,11 +181,22 @@ def environment_coefficient_test(X: object, y: object, environments: object,
 
 
 @dataclass(frozen=True)
-class FTestResult:
+class FTestResult(ResultBase):
     """A nested-model F-test: ``F`` on ``(df1, df2)`` degrees of freedom and its p-value.
 
     ``rss_kept`` and ``rss_full`` are the residual sums of squares without and with the
-    tested columns.
+    tested columns; ``notes`` is empty unless given. The result follows the contract of
+    [`ResultBase`][icp_rl.causal.results.base.ResultBase]: one test, so its table has one
+    row, and it has no ``plot``.
+
+    Examples
+    --------
+    >>> r = FTestResult(4.0, 2, 97, 0.0214, 130.0, 120.0)
+    >>> print(r.summary())
+    Nested F-test: F = 4 on (2, 97) degrees of freedom, p = 0.0214
+      residual sum of squares: 130 without the tested columns, 120 with them
+    >>> r.to_frame().columns.tolist(), r.to_dict()["F"]
+    (['F', 'df1', 'df2', 'pvalue', 'rss_kept', 'rss_full'], 4.0)
     """
 
     F: float
@@ -192,6 +205,33 @@ class FTestResult:
     pvalue: float
     rss_kept: float
     rss_full: float
+    notes: tuple[str, ...] = field(default=())
+
+    def summary(self) -> str:
+        """The statistic, its degrees of freedom, its p-value and both residual sums of
+        squares."""
+        lines = [f"Nested F-test: F = {self.F:.4g} on ({self.df1}, {self.df2}) degrees of "
+                 f"freedom, p = {self.pvalue:.4g}",
+                 f"  residual sum of squares: {self.rss_kept:.4g} without the tested "
+                 f"columns, {self.rss_full:.4g} with them"]
+        lines.extend(f"  note: {n}" for n in self.notes)
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-serialisable dictionary (an infinite ``F`` becomes ``"inf"``)."""
+        return {"F": json_float(self.F), "df1": int(self.df1), "df2": int(self.df2),
+                "pvalue": json_float(self.pvalue), "rss_kept": json_float(self.rss_kept),
+                "rss_full": json_float(self.rss_full), "notes": list(self.notes)}
+
+    def to_frame(self):
+        """One row (the test), columns ``F``, ``df1``, ``df2``, ``pvalue``, ``rss_kept``
+        and ``rss_full`` (a pandas DataFrame). ``summary_frame()`` is the same table."""
+        import pandas as pd
+
+        return pd.DataFrame({"F": [float(self.F)], "df1": [int(self.df1)],
+                             "df2": [int(self.df2)], "pvalue": [float(self.pvalue)],
+                             "rss_kept": [float(self.rss_kept)],
+                             "rss_full": [float(self.rss_full)]})
 
 
 def nested_f_test_from_moments(moments: EnvironmentMoments, kept: Sequence[int],

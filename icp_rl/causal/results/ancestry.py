@@ -8,15 +8,25 @@ from typing import Any
 import numpy as np
 
 from ..search.sets import SetPValues
-from .icp import EnvironmentSummary, ICPResult, _json_float
+from .base import ResultBase, json_float
+from .icp import EnvironmentSummary, ICPResult
 
 __all__ = ["IASResult"]
 
 
+def _label(label: Any) -> Any:
+    """An environment label as ``IASResult.to_dict`` has always written it: Python numbers,
+    strings and booleans as they are, anything else (numpy scalars included) as its
+    ``str()``; a non-finite float as ``"inf"``/``"-inf"``/``"nan"`` (strict JSON)."""
+    if isinstance(label, float):
+        return json_float(label)
+    return label if isinstance(label, (int, str, bool)) else str(label)
+
+
 @dataclass(frozen=True)
-class IASResult:
+class IASResult(ResultBase):
     """Outcome of Invariant Ancestry Search,
-    [`icp_rl.invariant_ancestry_search`][icp_rl.causal.ancestry.invariant_ancestry_search].
+    [`icp_rl.invariant_ancestry_search`][icp_rl.causal.invariant_ancestry_search].
 
     Attributes
     ----------
@@ -46,6 +56,12 @@ class IASResult:
     icp_result : ICPResult
         [`icp_rl.icp`][icp_rl.causal.icp] at ``level`` on the same p-values
         (its estimate is a subset of ``ancestors`` whenever ``empty_set_rejected``).
+    notes : tuple of str
+        Why the output is empty, when it is.
+
+    The result follows the contract of
+    [`ResultBase`][icp_rl.causal.results.base.ResultBase]; it has no ``plot`` (and no
+    ``causal_set``: its estimate is ``ancestors``).
     """
 
     ancestors: frozenset
@@ -112,9 +128,6 @@ class IASResult:
         lines.extend(f"  note: {n}" for n in self.notes)
         return "\n".join(lines)
 
-    def __str__(self) -> str:
-        return self.summary()
-
     def summary_frame(self):
         """One row per variable: ancestor?, in how many minimally invariant sets, in ICP's
         estimate (a pandas DataFrame indexed by variable name). ``to_frame()`` is the same."""
@@ -149,16 +162,15 @@ class IASResult:
             "n_sets": self.n_sets,
             "max_set_size": self.max_set_size,
             "feature_names": list(self.feature_names),
-            "environments": [{"label": lab if isinstance(lab, (int, float, str, bool))
-                              else str(lab), "n": int(m)}
+            "environments": [{"label": _label(lab), "n": int(m)}
                              for lab, m in zip(self.environments.labels,
                                                self.environments.sizes)],
             "ancestors": sorted(int(j) for j in self.ancestors),
             "ancestor_names": list(self.ancestor_names),
             "minimal_invariant_sets": [
-                {"set": sorted(int(j) for j in S), "pvalue": _json_float(pv)}
+                {"set": sorted(int(j) for j in S), "pvalue": json_float(pv)}
                 for S, pv in zip(self.minimal_invariant_sets, self.minimal_pvalues)],
-            "empty_set_pvalue": _json_float(self.empty_set_pvalue),
+            "empty_set_pvalue": json_float(self.empty_set_pvalue),
             "empty_set_rejected": self.empty_set_rejected,
             "icp_estimate": sorted(int(j) for j in self.icp_estimate),
             "searched": None if self.searched is None else list(self.searched),
@@ -166,6 +178,6 @@ class IASResult:
             "notes": list(self.notes),
         }
         if include_set_pvalues:
-            out["set_pvalues"] = [{"set": sorted(s), "pvalue": _json_float(p)}
+            out["set_pvalues"] = [{"set": sorted(s), "pvalue": json_float(p)}
                                   for s, p in self.set_pvalues.items()]
         return out

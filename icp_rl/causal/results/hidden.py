@@ -2,18 +2,19 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from .icp import EnvironmentSummary, _json_float, json_label
+from .base import ResultBase, json_float, json_label
+from .icp import EnvironmentSummary
 
 __all__ = ["HiddenICPResult"]
 
 
 @dataclass(frozen=True)
-class HiddenICPResult:
+class HiddenICPResult(ResultBase):
     """Outcome of [`hidden_icp`][icp_rl.causal.hidden_icp.hidden_icp].
 
     Attributes
@@ -35,6 +36,13 @@ class HiddenICPResult:
     environments : EnvironmentSummary
     intercept : bool
         Whether a constant column was included in the moments (and then dropped).
+    notes : tuple of str
+        What the method wants the reader to know (empty unless given).
+
+    The result follows the contract of
+    [`ResultBase`][icp_rl.causal.results.base.ResultBase]; ``causal_set`` is a property
+    (the variables with p-value <= alpha) and there is no ``model_rejected``: hiddenICP
+    has no test of the invariance model as a whole.
     """
 
     pvalues: np.ndarray
@@ -45,6 +53,7 @@ class HiddenICPResult:
     alpha: float
     environments: EnvironmentSummary
     intercept: bool = False
+    notes: tuple[str, ...] = field(default=())
 
     def __post_init__(self) -> None:
         for a in (self.pvalues, self.conf_int, self.maximin, self.betahat):
@@ -82,9 +91,6 @@ class HiddenICPResult:
             lines.append(f"  {name:<{width}}  {self.pvalues[j]:>10.4g}  {cells}{star}")
         return "\n".join(head + lines)
 
-    def __str__(self) -> str:
-        return self.summary()
-
     def to_dict(self) -> dict[str, Any]:
         """A JSON-serialisable dictionary (non-finite numbers become "inf"/"-inf"/"nan")."""
         names = self.feature_names
@@ -98,9 +104,53 @@ class HiddenICPResult:
                                                self.environments.sizes)],
             "causal_set": sorted(self.causal_set),
             "causal_names": list(self.causal_names),
-            "pvalues": {n: _json_float(v) for n, v in zip(names, self.pvalues)},
-            "conf_int": {n: [_json_float(lo), _json_float(hi)]
+            "pvalues": {n: json_float(v) for n, v in zip(names, self.pvalues)},
+            "conf_int": {n: [json_float(lo), json_float(hi)]
                          for n, (lo, hi) in zip(names, self.conf_int)},
-            "maximin": {n: _json_float(v) for n, v in zip(names, self.maximin)},
-            "betahat": {n: _json_float(v) for n, v in zip(names, self.betahat)},
+            "maximin": {n: json_float(v) for n, v in zip(names, self.maximin)},
+            "betahat": {n: json_float(v) for n, v in zip(names, self.betahat)},
         }
+
+    def summary_frame(self):
+        """The per-variable results as a pandas DataFrame, indexed by feature name.
+
+        Columns: ``betahat`` (the estimate), ``pvalue``, ``lower`` and ``upper`` (the
+        confidence interval), ``maximin`` and ``causal`` (p-value <= alpha, in
+        [`causal_set`][icp_rl.causal.HiddenICPResult.causal_set]).
+        [`to_frame`][icp_rl.causal.HiddenICPResult.to_frame] is the same table.
+
+        Examples
+        --------
+        >>> import numpy as np, icp_rl
+        >>> rng = np.random.default_rng(0)
+        >>> env = np.repeat([0, 1, 2], 300)
+        >>> x = rng.normal(size=(900, 2)) + np.column_stack([env, 2 * (env == 2)])
+        >>> res = icp_rl.hidden_icp(x, 3 * x[:, 0] + rng.normal(size=900), env)
+        >>> res.summary_frame()["causal"].tolist()
+        [True, False]
+        """
+        import pandas as pd
+
+        p = len(self.feature_names)
+        ci = np.asarray(self.conf_int, dtype=float).reshape(p, 2)
+        return pd.DataFrame({
+            "betahat": np.asarray(self.betahat, dtype=float),
+            "pvalue": np.asarray(self.pvalues, dtype=float),
+            "lower": ci[:, 0], "upper": ci[:, 1],
+            "maximin": np.asarray(self.maximin, dtype=float),
+            "causal": [j in self.causal_set for j in range(p)],
+        }, index=pd.Index(list(self.feature_names), name="variable"))
+
+    def to_frame(self):
+        """Same as [`summary_frame`][icp_rl.causal.HiddenICPResult.summary_frame]."""
+        return self.summary_frame()
+
+    def plot(self, ax=None, path: str | None = None):
+        """Per-variable p-values and confidence intervals, as for ICP (needs matplotlib).
+
+        ``ax``: two Axes (p-values, intervals), or None for a new figure. Returns the Axes;
+        with ``path`` the figure is also saved there.
+        """
+        from ..plots import plot_icp_result
+
+        return plot_icp_result(self, ax=ax, path=path)

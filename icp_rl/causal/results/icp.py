@@ -1,16 +1,18 @@
-"""The result of linear and logistic ICP: ``ICPResult``, ``SetCoefficients``,
-``EnvironmentSummary``, and the JSON helpers (``json_label``, ``_json_float``) that every
-result object uses."""
+"""The result of linear and logistic ICP: ``ICPResult``, ``SetCoefficients`` and
+``EnvironmentSummary``.
+
+``json_label`` is re-exported here for the callers that import it from this module; its
+home is [`results.base`][icp_rl.causal.results.base], with ``json_float``."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from ..search.sets import SetList, SetPValues
+from .base import ResultBase, json_float, json_label
 
 __all__ = ["ICPResult", "SetCoefficients", "EnvironmentSummary"]
 
@@ -19,23 +21,6 @@ def _frozen(a: np.ndarray | None) -> np.ndarray | None:
     if a is not None:
         a.setflags(write=False)
     return a
-
-
-def _json_float(x: float) -> float | str:
-    x = float(x)
-    if math.isfinite(x):
-        return x
-    return "nan" if math.isnan(x) else ("inf" if x > 0 else "-inf")
-
-
-def json_label(label: Any) -> Any:
-    """An environment label as strict JSON: numbers and strings as they are (numpy scalars
-    unwrapped, non-finite floats as "inf"/"-inf"/"nan"), anything else as its str()."""
-    if isinstance(label, np.generic):
-        label = label.item()
-    if isinstance(label, float):
-        return _json_float(label)
-    return label if isinstance(label, (bool, int, str)) else str(label)
 
 
 @dataclass(frozen=True)
@@ -160,7 +145,7 @@ class SetCoefficients:
 
 
 @dataclass(frozen=True)
-class ICPResult:
+class ICPResult(ResultBase):
     """Outcome of [`icp_rl.icp`][icp_rl.causal.icp].
 
     Attributes
@@ -183,7 +168,8 @@ class ICPResult:
         ``sign(U) min(|L|, |U|)`` when the interval excludes 0 in its interior, else 0.
     coefficients : SetCoefficients
     model_rejected : bool
-        True when even the best set has p-value <= gof: no set fits invariantly.
+        True when even the best set has p-value <= gof: no set fits invariantly (with the
+        default ``gof = alpha``: no set is accepted).
     best_pvalue : float
         The largest p-value over all tested sets.
     preselected : tuple of int or None
@@ -192,6 +178,11 @@ class ICPResult:
         p-value 1 and interval [0, 0].
     complete : bool
         False when ``stop_if_empty`` ended the search early (quantities are then partial).
+    notes : tuple of str
+        What the search wants the reader to know (columns dropped or refitted, ...).
+
+    The result follows the contract of
+    [`ResultBase`][icp_rl.causal.results.base.ResultBase] (``to_json``, ``str()``).
     """
 
     causal_set: frozenset
@@ -266,15 +257,12 @@ class ICPResult:
                          f"  {mm:>11}{star}")
         return "\n".join(head + lines)
 
-    def __str__(self) -> str:
-        return self.summary()
-
     def summary_frame(self):
         """The per-variable results as a pandas DataFrame, indexed by feature name.
 
         Columns: ``pvalue``, ``lower`` and ``upper`` (the confidence interval, NaN when the
         model is rejected), ``maximin`` and ``causal`` (in the estimated causal set).
-        [`to_frame`][icp_rl.causal.ICPResult.to_frame] is the same table.
+        [`to_frame`][icp_rl.ICPResult.to_frame] is the same table.
 
         Examples
         --------
@@ -301,7 +289,7 @@ class ICPResult:
         return frame
 
     def to_frame(self):
-        """Same as [`summary_frame`][icp_rl.causal.ICPResult.summary_frame]."""
+        """Same as [`summary_frame`][icp_rl.ICPResult.summary_frame]."""
         return self.summary_frame()
 
     def plot(self, ax=None, path: str | None = None):
@@ -343,19 +331,19 @@ class ICPResult:
             "accepted_sets": [sorted(int(j) for j in s) for s in self.accepted_sets]
             if include_accepted else None,
             "model_rejected": bool(self.model_rejected),
-            "best_pvalue": _json_float(self.best_pvalue),
-            "pvalues": {n: _json_float(v) for n, v in zip(names, self.pvalues)},
+            "best_pvalue": json_float(self.best_pvalue),
+            "pvalues": {n: json_float(v) for n, v in zip(names, self.pvalues)},
             "conf_int": None if self.conf_int is None else {
-                n: [_json_float(lo), _json_float(hi)] for n, (lo, hi) in
+                n: [json_float(lo), json_float(hi)] for n, (lo, hi) in
                 zip(names, self.conf_int)},
             "maximin": None if self.maximin is None else {
-                n: _json_float(v) for n, v in zip(names, self.maximin)},
+                n: json_float(v) for n, v in zip(names, self.maximin)},
             "coefficients": [
                 {"set": sorted(int(j) for j in s),
-                 "intercept": _json_float(self.coefficients.intercept[i]),
-                 "estimate": {names[j]: _json_float(self.coefficients.estimate[i, j])
+                 "intercept": json_float(self.coefficients.intercept[i]),
+                 "estimate": {names[j]: json_float(self.coefficients.estimate[i, j])
                               for j in sorted(s)},
-                 "std_error": {names[j]: _json_float(self.coefficients.std_error[i, j])
+                 "std_error": {names[j]: json_float(self.coefficients.std_error[i, j])
                                for j in sorted(s)}}
                 for i, s in enumerate(self.coefficients.sets)] if include_accepted else None,
             "n_sets_tested": self.n_sets_tested,
@@ -363,6 +351,6 @@ class ICPResult:
             "notes": list(self.notes),
         }
         if include_set_pvalues:
-            out["set_pvalues"] = [{"set": sorted(s), "pvalue": _json_float(p)}
+            out["set_pvalues"] = [{"set": sorted(s), "pvalue": json_float(p)}
                                   for s, p in self.set_pvalues.items()]
         return out

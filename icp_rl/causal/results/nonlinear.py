@@ -9,13 +9,14 @@ from typing import Any
 import numpy as np
 
 from ..search.sets import SetList, SetPValues
-from .icp import EnvironmentSummary, _json_float, json_label
+from .base import ResultBase, json_float, json_label
+from .icp import EnvironmentSummary
 
 __all__ = ["NonlinearICPResult"]
 
 
 @dataclass(frozen=True)
-class NonlinearICPResult:
+class NonlinearICPResult(ResultBase):
     """Outcome of [`nonlinear_icp`][icp_rl.causal.nonlinear_icp.nonlinear_icp].
 
     Attributes
@@ -41,6 +42,12 @@ class NonlinearICPResult:
     complete : bool
         False when ``stop_if_empty`` skipped sets (see
         [`nonlinear_icp`][icp_rl.causal.nonlinear_icp.nonlinear_icp]).
+    notes : tuple of str
+        What the search wants the reader to know (preselection, skipped sets, ...).
+
+    The result follows the contract of
+    [`ResultBase`][icp_rl.causal.results.base.ResultBase]; ``model_rejected`` is a
+    property (no tested set accepted), read like ``ICPResult.model_rejected``.
     """
 
     causal_set: frozenset
@@ -74,7 +81,7 @@ class NonlinearICPResult:
 
     @property
     def model_rejected(self) -> bool:
-        """True when no tested set was accepted."""
+        """True when no tested set was accepted: no set fits invariantly."""
         return len(self.accepted_sets) == 0
 
     @property
@@ -114,8 +121,63 @@ class NonlinearICPResult:
             lines.append(f"  {name:<{width}}  {self.pvalues[j]:>10.4g}{mark}")
         return "\n".join(head + lines)
 
-    def __str__(self) -> str:
-        return self.summary()
+    def summary_frame(self):
+        """The per-variable results as a pandas DataFrame, indexed by feature name.
+
+        The columns of [`ICPResult.summary_frame`][icp_rl.ICPResult.summary_frame],
+        so that tables of linear and nonlinear runs stack: ``pvalue``, ``lower``, ``upper``
+        and ``maximin`` (NaN: nonlinear ICP estimates no coefficients, hence no intervals)
+        and ``causal`` (in the estimated causal set).
+        [`to_frame`][icp_rl.causal.NonlinearICPResult.to_frame] is the same table.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from sklearn.linear_model import LinearRegression
+        >>> from icp_rl.causal import nonlinear_icp
+        >>> rng = np.random.default_rng(0)
+        >>> env = np.repeat([0, 1], 200)
+        >>> x = rng.normal(size=400) + 2 * env
+        >>> res = nonlinear_icp(x[:, None], np.tanh(x) + 0.2 * rng.normal(size=400), env,
+        ...                     regressor=LinearRegression())
+        >>> res.summary_frame().columns.tolist()
+        ['pvalue', 'lower', 'upper', 'maximin', 'causal']
+        """
+        import pandas as pd
+
+        nan = np.full(len(self.feature_names), np.nan)
+        return pd.DataFrame(
+            {"pvalue": np.asarray(self.pvalues, dtype=float), "lower": nan, "upper": nan,
+             "maximin": nan,
+             "causal": [j in self.causal_set for j in range(len(self.feature_names))]},
+            index=pd.Index(self.feature_names, name="variable"))
+
+    def to_frame(self):
+        """Same as [`summary_frame`][icp_rl.causal.NonlinearICPResult.summary_frame]."""
+        return self.summary_frame()
+
+    def plot(self, ax=None, path: str | None = None):
+        """Per-variable p-values against ``alpha`` (bars, log scale; needs matplotlib).
+
+        ``ax``: one Axes, or None for a new figure. Returns the Axes; with ``path`` the
+        figure is also saved there.
+        """
+        from ..plots import finish, pyplot
+
+        if ax is None:
+            fig, ax = pyplot().subplots(figsize=(5, 3.5))
+        else:
+            fig = ax.figure
+        x = np.arange(len(self.feature_names))
+        colours = ["#2a9d8f" if j in self.causal_set else "#adb5bd" for j in x]
+        ax.bar(x, np.maximum(self.pvalues, 1e-300), color=colours)
+        ax.set_yscale("log")
+        ax.axhline(self.alpha, color="#e76f51", ls="--", label=f"alpha = {self.alpha:g}")
+        ax.set_xticks(x, self.feature_names, rotation=45, ha="right")
+        ax.set_ylabel("p-value (j is a causal predictor)")
+        ax.set_title(f"nonlinear ICP (test: {self.test})", fontsize=9)
+        ax.legend(fontsize=8)
+        return finish(fig, ax, path)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-serialisable dictionary (non-finite numbers become "inf"/"nan")."""
@@ -132,9 +194,9 @@ class NonlinearICPResult:
             "causal_set": sorted(int(j) for j in self.causal_set),
             "causal_names": list(self.causal_names),
             "accepted_sets": [sorted(int(j) for j in s) for s in self.accepted_sets],
-            "set_pvalues": [{"set": sorted(int(j) for j in s), "pvalue": _json_float(pv)}
+            "set_pvalues": [{"set": sorted(int(j) for j in s), "pvalue": json_float(pv)}
                             for s, pv in self.set_pvalues.items()],
-            "pvalues": {n: _json_float(v) for n, v in zip(self.feature_names, self.pvalues)},
+            "pvalues": {n: json_float(v) for n, v in zip(self.feature_names, self.pvalues)},
             "defining_sets": [sorted(int(j) for j in s) for s in self.defining_sets],
             "defining_names": [list(names) for names in self.defining_names],
             "defining_sets_complete": self.defining_sets_complete,

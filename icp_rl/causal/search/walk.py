@@ -5,7 +5,7 @@ Both engines walk the subsets of the predictors by size in chunks
 the engine, its accepted sets go to an [`AcceptedSets`][icp_rl.causal.search.walk.AcceptedSets]
 (intersection, interval hull, coefficients) and
 [`assemble_result`][icp_rl.causal.search.walk.assemble_result] turns both into an
-[`ICPResult`][icp_rl.causal.ICPResult]. This module belongs to neither engine: both import
+[`ICPResult`][icp_rl.ICPResult]. This module belongs to neither engine: both import
 it and it imports neither.
 """
 
@@ -255,7 +255,7 @@ def assemble_result(store: SetPValues, accepted: AcceptedSets, alpha: float, gof
                     test_name: str, m: int, complete: bool, feature_names: Sequence[str],
                     labels: Sequence, sizes: np.ndarray,
                     max_excluding: np.ndarray | None = None) -> ICPResult:
-    """The [`ICPResult`][icp_rl.causal.ICPResult] of a finished search
+    """The [`ICPResult`][icp_rl.ICPResult] of a finished search
     (``max_excluding``: the per-variable p-values, if the search computed them; else
     they come from the store, compiled once the kernels are loaded)."""
     p = len(feature_names)

@@ -4,7 +4,7 @@ Every adapter reads raw arrays from its source, cuts them into chronological *st
 (one per parallel environment copy or sub-buffer), decides per row whether it is a valid
 transition, and hands the kept rows to [`Chunks`][icp_rl.rl.adapters._common.Chunks], which stacks
 them, encodes the actions, checks the values and builds the
-[`TransitionTable`][icp_rl.rl.transitions.TransitionTable] with an ``accounting`` that satisfies
+[`TransitionTable`][icp_rl.rl.TransitionTable] with an ``accounting`` that satisfies
 ``read == kept + sum(dropped_*)``.
 """
 

@@ -250,7 +250,7 @@ def from_d4rl(
 
     Reads ``observations``, ``actions``, ``rewards`` (required), and ``next_observations``,
     ``terminals``, ``timeouts`` (optional); other keys (``infos/...``) are ignored. The rules
-    of [`from_arrays`][icp_rl.rl.adapters.arrays.from_arrays] apply: without ``next_observations``
+    of [`from_arrays`][icp_rl.rl.from_arrays] apply: without ``next_observations``
     transitions pair consecutive rows within an episode (boundaries after
     ``terminals``/``timeouts``) and the last row of each episode is dropped as
     ``dropped_no_successor``.
@@ -261,7 +261,7 @@ def from_d4rl(
         Also any object with ``keys()`` and ``__getitem__`` (e.g. ``h5py.File``).
     environment : label or array-like of shape (n,)
     state_names, action_names, discrete_actions, n_actions
-        As in [`from_arrays`][icp_rl.rl.adapters.arrays.from_arrays].
+        As in [`from_arrays`][icp_rl.rl.from_arrays].
 
     Warns
     -----

@@ -81,7 +81,7 @@ def from_d3rlpy(
     environment : label
         The ICP environment the dataset was collected in.
     state_names, action_names, discrete_actions, n_actions
-        As in [`from_arrays`][icp_rl.rl.adapters.arrays.from_arrays];
+        As in [`from_arrays`][icp_rl.rl.from_arrays];
         ``discrete_actions`` and ``n_actions`` default to the dataset's ``dataset_info``.
 
     Returns

@@ -59,7 +59,7 @@ def from_dataframe(
 
     The column names become the table's ``state_names`` and ``action_names`` (a single
     integer action column ``a`` that is one-hot encoded becomes ``a_0, a_1, ...``). The
-    rules of [`from_arrays`][icp_rl.rl.adapters.arrays.from_arrays] apply; in particular, without
+    rules of [`from_arrays`][icp_rl.rl.from_arrays] apply; in particular, without
     ``next_state_columns`` each row is paired with the next row of its episode (and
     environment), and the last row of each episode is dropped as ``dropped_no_successor``.
 
@@ -79,7 +79,7 @@ def from_dataframe(
     terminated_column, truncated_column : str, optional
         Boolean (or 0/1) flags.
     discrete_actions, n_actions
-        As in [`from_arrays`][icp_rl.rl.adapters.arrays.from_arrays].
+        As in [`from_arrays`][icp_rl.rl.from_arrays].
 
     Returns
     -------

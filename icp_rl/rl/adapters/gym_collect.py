@@ -102,7 +102,7 @@ def collect_transitions(
     state_names, action_names : sequence of str, optional
         Default state names: the environment's own ``state_names`` attribute (on the env,
         any wrapper or the unwrapped env, as set by the environment families and
-        [`SpuriousCorrelationWrapper`][icp_rl.rl.envs.wrappers.SpuriousCorrelationWrapper])
+        [`SpuriousCorrelationWrapper`][icp_rl.rl.envs.SpuriousCorrelationWrapper])
         when it has one name per observation dimension, else ``x1, x2, ...``.
 
     Returns

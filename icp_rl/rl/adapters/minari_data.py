@@ -45,7 +45,7 @@ def from_minari(
     episode ``id`` becomes the episode id (episodes without one are numbered in order).
     Actions from a ``Discrete`` action space (the dataset's ``action_space``) are one-hot
     encoded, as are integer actions of shape ``(T,)`` (see
-    [`from_arrays`][icp_rl.rl.adapters.arrays.from_arrays]). Dict observations are not supported.
+    [`from_arrays`][icp_rl.rl.from_arrays]). Dict observations are not supported.
 
     Parameters
     ----------
@@ -53,7 +53,7 @@ def from_minari(
         A dataset is read through ``iterate_episodes()``.
     environment : label
     state_names, action_names, discrete_actions, n_actions
-        As in [`from_arrays`][icp_rl.rl.adapters.arrays.from_arrays].
+        As in [`from_arrays`][icp_rl.rl.from_arrays].
 
     Returns
     -------

@@ -49,7 +49,7 @@ def from_sb3_replay_buffer(
     1's, and so on. ``terminated = dones & ~timeouts`` and ``truncated = dones & timeouts``
     (``timeouts`` is only filled with ``handle_timeout_termination=True``). Observations
     and actions are flattened per row; actions from a ``Discrete`` action space are
-    one-hot encoded (see [`from_arrays`][icp_rl.rl.adapters.arrays.from_arrays] for the rule).
+    one-hot encoded (see [`from_arrays`][icp_rl.rl.from_arrays] for the rule).
 
     With ``optimize_memory_usage=True`` (no ``next_observations``) the next observation of
     row ``i`` is ``observations[(i + 1) % buffer_size]``, as in SB3. Two kinds of rows then
@@ -67,7 +67,7 @@ def from_sb3_replay_buffer(
     environment : label
         The ICP environment the buffer was collected in.
     state_names, action_names, discrete_actions, n_actions
-        As in [`from_arrays`][icp_rl.rl.adapters.arrays.from_arrays].
+        As in [`from_arrays`][icp_rl.rl.from_arrays].
 
     Returns
     -------

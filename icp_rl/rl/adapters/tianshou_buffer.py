@@ -136,7 +136,7 @@ def from_tianshou(
     buffer : tianshou.data.ReplayBuffer or look-alike
     environment : label
     state_names, action_names, discrete_actions, n_actions
-        As in [`from_arrays`][icp_rl.rl.adapters.arrays.from_arrays] (integer ``act`` of shape
+        As in [`from_arrays`][icp_rl.rl.from_arrays] (integer ``act`` of shape
         ``(n,)`` is one-hot encoded).
 
     Returns

@@ -219,7 +219,7 @@ def from_torchrl(
     environment : label
     time_dim : int, optional
     state_names, action_names, discrete_actions, n_actions
-        As in [`from_arrays`][icp_rl.rl.adapters.arrays.from_arrays] (categorical actions are
+        As in [`from_arrays`][icp_rl.rl.from_arrays] (categorical actions are
         one-hot encoded; one-hot actions stay as they are).
 
     Returns

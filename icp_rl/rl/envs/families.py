@@ -4,7 +4,7 @@ Each function returns ``{label: env}`` with one ``gymnasium.make`` environment p
 value (or per combination, for grids), the label naming the values, e.g. ``"g=8.0"``. Keyword
 arguments go to ``gymnasium.make`` (``max_episode_steps``, ``render_mode``, ...). The
 unwrapped environments also get ``state_names`` (read by
-[`SpuriousCorrelationWrapper`][icp_rl.rl.envs.wrappers.SpuriousCorrelationWrapper]) and
+[`SpuriousCorrelationWrapper`][icp_rl.rl.envs.SpuriousCorrelationWrapper]) and
 ``environment_label``.
 
 Parameters that change:

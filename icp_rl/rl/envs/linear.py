@@ -95,7 +95,7 @@ def _vector(name: str, value: PerVariable | None, names: Sequence[str], default:
 
 @dataclass(frozen=True, eq=False)
 class LinearBlockMDPConfig:
-    """Parameters of a [`LinearBlockMDP`][icp_rl.rl.envs.linear.LinearBlockMDP] (see the module
+    """Parameters of a [`LinearBlockMDP`][icp_rl.rl.envs.LinearBlockMDP] (see the module
     docstring for the equations).
 
     Parameters
@@ -159,7 +159,7 @@ class LinearBlockMDP(gym.Env):
     ----------
     config : LinearBlockMDPConfig, optional
     **overrides
-        Fields of [`LinearBlockMDPConfig`][icp_rl.rl.envs.linear.LinearBlockMDPConfig] replacing
+        Fields of [`LinearBlockMDPConfig`][icp_rl.rl.envs.LinearBlockMDPConfig] replacing
         those of ``config`` (or building one when ``config`` is omitted).
 
     Attributes
@@ -382,23 +382,23 @@ def paper_linear_family(
     environments may intervene only outside the ancestors of the reward, and ``x1`` is an
     ancestor. The mechanism of ``x1'`` changes between environments, so ICP rejects its
     invariant model in practically every run;
-    [`icp_rl.select_causal_state`][icp_rl.abstractions.linear_misa.select_causal_state] then lists
+    [`icp_rl.select_causal_state`][icp_rl.select_causal_state] then lists
     ``x1`` in ``result.unresolved`` and takes its parents from the ``on_rejected`` fallback.
     It is kept as the example of what ``unresolved`` looks like (and as the authors' set-up);
-    [`paper_faithful_linear_family`][icp_rl.rl.envs.linear.paper_faithful_linear_family] satisfies
+    [`paper_faithful_linear_family`][icp_rl.rl.envs.paper_faithful_linear_family] satisfies
     the condition.
 
     Parameters
     ----------
     noise_multipliers : mapping label -> per-variable sd multipliers, optional
         Default
-        [`PAPER_TRAIN_NOISE_MULTIPLIERS`][icp_rl.rl.envs.linear.PAPER_TRAIN_NOISE_MULTIPLIERS]:
+        [`PAPER_TRAIN_NOISE_MULTIPLIERS`][icp_rl.rl.envs.PAPER_TRAIN_NOISE_MULTIPLIERS]:
         three environments that scale the noise sd of ``x1`` and ``x3`` (``x1`` by 1, 2, 0.5). The
         noise of ``x2`` and of the reward is the same everywhere, so the mechanisms of ``r`` and
         ``x2'`` are invariant and the changing distribution of ``x1`` identifies the parents (ICP's
         conditions). The authors' code instead switches one noise term off per environment.
     **config_kw
-        Passed to [`paper_linear_config`][icp_rl.rl.envs.linear.paper_linear_config]
+        Passed to [`paper_linear_config`][icp_rl.rl.envs.paper_linear_config]
         (``noise_scale``, ``reward_noise_scale``, ``max_episode_steps``).
 
     Examples
@@ -432,7 +432,7 @@ def paper_faithful_linear_family(
 ) -> dict[Hashable, LinearBlockMDP]:
     """Training environments of the linear experiment that meet the paper's conditions.
 
-    The same process as [`paper_linear_family`][icp_rl.rl.envs.linear.paper_linear_family] (``x1' =
+    The same process as [`paper_linear_family`][icp_rl.rl.envs.paper_linear_family] (``x1' =
     x1 + e1``, ``x2' = x1 + e2``,
     ``x3' = x3 + e3``, ``r = x2``), but the environments never change the mechanism of an
     ancestor of the reward (the appendix's requirement for a block MDP): they differ in
@@ -448,7 +448,7 @@ def paper_faithful_linear_family(
     environments : mapping label -> (initial sd of x1, initial sd of x3, x3 noise multiplier)
         Default ``PAPER_FAITHFUL_TRAIN_ENVIRONMENTS``.
     **config_kw
-        Passed to [`paper_linear_config`][icp_rl.rl.envs.linear.paper_linear_config].
+        Passed to [`paper_linear_config`][icp_rl.rl.envs.paper_linear_config].
 
     Examples
     --------
@@ -475,7 +475,7 @@ def paper_linear_test_env(
     """Test environment of the paper's linear experiment: ``do(x3 := value)`` (``+ N(0, sd)``).
 
     Noise is the unintervened base noise; ``config_kw`` go to
-    [`paper_linear_config`][icp_rl.rl.envs.linear.paper_linear_config].
+    [`paper_linear_config`][icp_rl.rl.envs.paper_linear_config].
 
     Examples
     --------

@@ -1,13 +1,13 @@
 """Pixel observations with an environment-specific background (rich-observation block MDPs).
 
-[`RichObservationWrapper`][icp_rl.rl.envs.rich.RichObservationWrapper] turns an environment that
+[`RichObservationWrapper`][icp_rl.rl.envs.RichObservationWrapper] turns an environment that
 renders RGB frames (e.g. a gymnasium classic-control task made with ``render_mode="rgb_array"``)
 into one whose observation is the rendered frame, with the renderer's background (white for classic
 control) replaced by an environment-specific colour and downsampled to a small image. The background
 is the environment-specific, reward-irrelevant part of the observation, as in the paper's
 rich-observation experiment (Zhang, Lyle et al. 2020, Sec. 6.1.2, on DeepMind Control with
 random background colours); the dynamics of the wrapped environment are unchanged.
-[`background_family`][icp_rl.rl.envs.rich.background_family] builds one such environment per colour.
+[`background_family`][icp_rl.rl.envs.background_family] builds one such environment per colour.
 
 Rendering classic-control tasks needs pygame (``pip install pygame``); without a display set
 ``SDL_VIDEODRIVER=dummy`` (done here when it is unset).
@@ -89,7 +89,7 @@ class RichObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     Each observation is made from ``env.render()``: the pixels equal to
     ``render_background`` (the renderer's background: white in classic control) are set to
     ``background``, then the frame is downsampled to ``size`` by area averaging
-    ([`area_resize`][icp_rl.rl.envs.rich.area_resize]). Anti-aliased edges of the drawn objects are
+    ([`area_resize`][icp_rl.rl.envs.area_resize]). Anti-aliased edges of the drawn objects are
     not exactly the background colour, so they keep their (whitish) blend. The wrapped environment's
     own observation (its state) is returned as ``info["state"]``; actions, rewards, termination
     and the dynamics are those of ``env`` (with ``frame_skip`` repeats of each action).
@@ -271,7 +271,7 @@ class RichObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
 def background_family(env_id: str, colours: Mapping[Any, Sequence[int]], **kw: Any
                       ) -> dict[Any, RichObservationWrapper]:
-    """One [`RichObservationWrapper`][icp_rl.rl.envs.rich.RichObservationWrapper] environment per
+    """One [`RichObservationWrapper`][icp_rl.rl.envs.RichObservationWrapper] environment per
     background colour.
 
     Parameters

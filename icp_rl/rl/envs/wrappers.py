@@ -1,6 +1,6 @@
 """Observation wrappers that add spurious, environment-specific dimensions.
 
-[`SpuriousCorrelationWrapper`][icp_rl.rl.envs.wrappers.SpuriousCorrelationWrapper] builds the
+[`SpuriousCorrelationWrapper`][icp_rl.rl.envs.SpuriousCorrelationWrapper] builds the
 relaxed block MDP of the paper's reinforcement learning experiment (Section 6.4 and Appendix C.2):
 the observation is the true state plus Gaussian noise, followed by ``factor * state[source_dim]``
 with an environment-specific ``factor`` (1x and 2x for training, 3x for testing in the paper) and

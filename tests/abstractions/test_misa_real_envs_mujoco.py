@@ -15,7 +15,7 @@ gym = pytest.importorskip("gymnasium")
 
 import icp_rl  # noqa: E402
 
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "misa_real_envs.py"
+SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "misa_real_envs.py"
 
 
 @pytest.fixture(scope="module")

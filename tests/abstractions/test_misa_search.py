@@ -109,7 +109,8 @@ def test_the_settings_take_select_causal_states_defaults():
         assert parameter.default == theirs[name].default, name
     # every argument of select_causal_state goes to the settings, but the data's and the
     # Bonferroni split's (which needs the state dimension)
-    assert set(theirs) - set(ours) == {"buffer", "environments", "every", "bonferroni"}
+    assert set(theirs) - set(ours) == {"buffer", "environments", "every", "layout",
+                                       "bonferroni"}
 
 
 def test_the_settings_check_each_argument_by_name():

@@ -112,8 +112,13 @@ def test_errors_name_the_problem():
         icp_rl.select_causal_state(tables[:1])
     with pytest.raises(ValueError, match="actions must be one of"):
         icp_rl.select_causal_state(tables, actions="drop")
+    table = TransitionTable.concatenate(tables)
+    with pytest.raises(TypeError, match="cannot read a table from a ndarray; supported"):
+        icp_rl.select_causal_state(table.observations)
     with pytest.raises(TypeError, match="needs environments="):
-        icp_rl.select_causal_state(TransitionTable.concatenate(tables).observations)
+        icp_rl.select_causal_state({"observations": table.observations,
+                                    "actions": table.actions, "rewards": table.rewards,
+                                    "next_observations": table.next_observations})
     with pytest.raises(ValueError, match="environments has 3 labels"):
         icp_rl.select_causal_state(tables[0], environments=[0, 1, 2])
     with pytest.raises(ValueError, match="alpha must lie"):

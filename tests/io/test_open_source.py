@@ -211,8 +211,9 @@ def test_renamed_environment_column_and_layout(frames):
         open_source(frames, layout=Layout(), environment="env")
     with pytest.raises(ValueError, match="the environment column of the mapping .* is 'site'"):
         src.moments(COLUMNS, environment="env")
-    with pytest.raises(ValueError, match="mapping member 'g8' .* has a column 'x1'"):
-        open_source(frames, environment="x1")
+    with pytest.raises(ValueError, match="mapping member 'g8' .* has rows labelled .* in "
+                                         "its environment column 'x1', not its key 'g8'"):
+        open_source(frames, environment="x1").moments(COLUMNS)
 
 
 # ------------------------------------------------------------------ recognition, errors

@@ -22,7 +22,7 @@ import pytest
 
 pytest.importorskip("numba")
 
-PACKAGE = Path(__file__).resolve().parents[1] / "icp_rl"
+PACKAGE = Path(__file__).resolve().parents[2] / "icp_rl"
 
 CHILD = r"""
 import json, os, sys

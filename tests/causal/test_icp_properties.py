@@ -104,7 +104,7 @@ def test_raising_alpha_never_adds_accepted_sets(data, a1, a2):
 def test_screening_never_changes_pvalues(data):
     """The fast path (screened tails) equals the exhaustive evaluation of all 2K tails, on
     the numpy engine (bitwise; the compiled screening sums the rest moments in another
-    order: tests/test_kernels.py compares it at 1e-9)."""
+    order: tests/causal/test_kernels.py compares it at 1e-9)."""
     from icp_rl.causal import _kernels
 
     disabled = _kernels._DISABLED

@@ -260,7 +260,8 @@ def data():
     ({"n_folds": 61}, ValueError, "n_folds = 61 exceeds the 60 rows"),
     ({"seed": -1}, ValueError, "seed must be >= 0"),
     ({"max_preselected": 0}, ValueError, "max_preselected must be >= 1"),
-    ({"preselection": "lasso"}, ValueError, "unknown preselection 'lasso'"),
+    ({"preselection": "lasso"}, ValueError, "preselection 'lasso' is not available with "
+                                            "nonlinear ICP"),
     ({"regressor": "forest"}, TypeError, "regressor must be a scikit-learn style"),
     ({"regressor": LinearRegression}, TypeError, r"pass LinearRegression\(\)"),
     ({"max_set_size": -1}, ValueError, "max_set_size must be >= 0"),
