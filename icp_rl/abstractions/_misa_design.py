@@ -242,19 +242,6 @@ def _forward_pvalues(design: _Design, target: int, kept: Sequence[int],
 #: nor ``max_set_size`` given, is refused before any fit (each set costs 2 * n_folds
 #: regression fits: 2^10 sets of a 10-variable state take hours on 10^3-10^4 rows).
 MAX_MISA_NONLINEAR_SETS = 2**8
-NONLINEAR_PRESELECTION = ("random_forest",)
-
-
-def _check_preselection(preselection: str | None, nonlinear: bool) -> None:
-    """The preselection methods of the chosen model: the linear ones (``icp``) or the
-    random-forest importance of ``nonlinear_icp``."""
-    from ..causal.preselection import PRESELECTION_METHODS
-
-    valid = NONLINEAR_PRESELECTION if nonlinear else PRESELECTION_METHODS
-    if preselection is not None and preselection not in valid:
-        kind = "a nonlinear model" if nonlinear else "model='linear'"
-        raise ValueError(f"preselection {preselection!r} is not available with {kind}; "
-                         f"valid: {list(valid)} or None")
 
 
 def _check_nonlinear_budget(n_candidates: int, max_set_size: int | None,
