@@ -11,7 +11,7 @@ import pandas as pd
 
 from .accumulate import SourceMoments
 from .dask_moments import dask_frame_moments, is_dask_collection
-from .source import DataSource
+from .frame_source import NamedFrameSource
 
 __all__ = ["DaskSource", "is_dask_dataframe"]
 
@@ -21,7 +21,7 @@ def is_dask_dataframe(obj: Any) -> bool:
     return is_dask_collection(obj) and hasattr(obj, "columns")
 
 
-class DaskSource(DataSource):
+class DaskSource(NamedFrameSource):
     """A Dask DataFrame.
 
     Parameters
@@ -47,27 +47,17 @@ class DaskSource(DataSource):
 
     kind = "dask"
 
+    frame_kind = "dask.dataframe.DataFrame"
+    member_name = "the Dask DataFrame"
+    member_where = " partition"
+
+    @staticmethod
+    def is_frame(frame: Any) -> bool:
+        return is_dask_dataframe(frame)
+
     def __init__(self, frame: Any, *, environment: str | None = None,
                  name: str = "the Dask DataFrame", where: str = "partition"):
-        if not is_dask_dataframe(frame):
-            raise TypeError("frame must be a dask.dataframe.DataFrame, got "
-                            f"{type(frame).__name__}")
-        super().__init__(environment=environment)
-        self.frame = frame
-        self.name = name
-        self.where = where
-
-    def as_member(self, label: Any) -> DaskSource:
-        return DaskSource(self.frame, environment=self._environment,
-                          name=f"the Dask DataFrame of environment {label!r}",
-                          where=f"mapping[{label!r}] partition")
-
-    @property
-    def column_names(self) -> tuple[str, ...]:
-        return tuple(map(str, self.frame.columns))
-
-    def describe(self) -> str:
-        return self.name
+        super().__init__(frame, environment=environment, name=name, where=where)
 
     def source_moments(self, columns: list[str], environment: str, batch_rows: int | None,
                        label: Any) -> SourceMoments:

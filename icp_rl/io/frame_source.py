@@ -11,10 +11,46 @@ import pandas as pd
 from .accumulate import CHUNK_ROWS, SourceMoments, frame_moments
 from .source import DataSource
 
-__all__ = ["FrameSource"]
+__all__ = ["FrameSource", "NamedFrameSource"]
 
 
-class FrameSource(DataSource):
+class NamedFrameSource(DataSource):
+    """What the pandas and the Dask source share: a frame with columns, a name for messages
+    about the whole source and a ``where`` for messages about one column or row. A
+    subclass sets ``frame_kind`` (what the type check says), ``is_frame`` (the check) and
+    ``member_name`` (its name as one member of a mapping)."""
+
+    frame_kind = "frame"
+    member_name = "the frame"
+    member_where = ""
+
+    @staticmethod
+    def is_frame(frame: Any) -> bool:
+        raise NotImplementedError
+
+    def __init__(self, frame: Any, *, environment: str | None = None, name: str,
+                 where: str):
+        if not self.is_frame(frame):
+            raise TypeError(f"frame must be a {self.frame_kind}, got {type(frame).__name__}")
+        super().__init__(environment=environment)
+        self.frame = frame
+        self.name = name
+        self.where = where
+
+    def as_member(self, label: Any) -> NamedFrameSource:
+        return type(self)(self.frame, environment=self._environment,
+                          name=f"{self.member_name} of environment {label!r}",
+                          where=f"mapping[{label!r}]{self.member_where}")
+
+    @property
+    def column_names(self) -> tuple[str, ...]:
+        return tuple(map(str, self.frame.columns))
+
+    def describe(self) -> str:
+        return self.name
+
+
+class FrameSource(NamedFrameSource):
     """A pandas DataFrame.
 
     Parameters
@@ -39,26 +75,16 @@ class FrameSource(DataSource):
     kind = "dataframe"
     in_memory = True
 
+    frame_kind = "pandas DataFrame"
+    member_name = "the DataFrame"
+
+    @staticmethod
+    def is_frame(frame: Any) -> bool:
+        return isinstance(frame, pd.DataFrame)
+
     def __init__(self, frame: pd.DataFrame, *, environment: str | None = None,
                  name: str = "the DataFrame", where: str = "df"):
-        if not isinstance(frame, pd.DataFrame):
-            raise TypeError(f"frame must be a pandas DataFrame, got {type(frame).__name__}")
-        super().__init__(environment=environment)
-        self.frame = frame
-        self.name = name
-        self.where = where
-
-    def as_member(self, label: Any) -> FrameSource:
-        return FrameSource(self.frame, environment=self._environment,
-                           name=f"the DataFrame of environment {label!r}",
-                           where=f"mapping[{label!r}]")
-
-    @property
-    def column_names(self) -> tuple[str, ...]:
-        return tuple(map(str, self.frame.columns))
-
-    def describe(self) -> str:
-        return self.name
+        super().__init__(frame, environment=environment, name=name, where=where)
 
     def source_moments(self, columns: list[str], environment: str, batch_rows: int | None,
                        label: Any) -> SourceMoments:
