@@ -19,9 +19,9 @@ by translation invariance, does not enter the step. The reward
 ``(x_after - x_before) / dt - 1e-4 |a|^2`` is the displacement of the step from the
 observed state, so in the transition table (obs, action, reward, next obs) it is a function
 of the current observation and the action, and every one of the 8 dimensions enters it
-directly (checked on the simulator in ``tests/abstractions/test_misa_real_envs_mujoco.py``): all 8 are
-ancestors, with very unequal weight (at a typical state d reward / d vx is about 1, the
-others 10^-3 to 0.2).
+directly (checked on the simulator in
+``tests/abstractions/test_misa_real_envs_mujoco.py``): all 8 are ancestors, with very
+unequal weight (at a typical state d reward / d vx is about 1, the others 10^-3 to 0.2).
 ``swimmer-policy``: a travelling-wave gait ``a_i = amp sin(2 pi t / 25 + i pi / 2)`` plus
 noise, amp 0.3, 0.6, 1.0 (the mechanisms are invariant); ``swimmer-density``: the gait
 with amp 0.8 in fluids of density 2000, 4000, 8000 (``env.unwrapped.model.opt.density``;

@@ -5,7 +5,8 @@ the statistics, [`icp_rl.rl`][icp_rl.rl] for reinforcement-learning adapters and
 [`icp_rl.abstractions`][icp_rl.abstractions] for state abstractions.
 """
 
-# icp_rl.causal.icp and invariant_ancestry_search, plus tables (Parquet, Dask, DataFrames)
+# icp and invariant_ancestry_search on arrays (icp_rl.causal.icp_from_arrays,
+# invariant_ancestry_search_from_arrays) and tables (Parquet, Dask, DataFrames)
 from ._icp_front import icp, invariant_ancestry_search
 from .abstractions import CausalStateResult, model_irrelevance_test, select_causal_state
 from .causal import IASResult, ICPResult, hidden_icp, nonlinear_icp

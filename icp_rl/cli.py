@@ -119,7 +119,7 @@ def _icp_columns(df: pd.DataFrame, args: argparse.Namespace) -> tuple[str, str, 
 
 
 def cmd_icp(args: argparse.Namespace) -> int:
-    from .causal import icp
+    from .causal import icp_from_arrays
 
     if given(args.max_preselected) and not args.preselection:
         raise InputError("--max-preselected applies only with --preselection")
@@ -143,7 +143,7 @@ def cmd_icp(args: argparse.Namespace) -> int:
         return _report_icp(result, args)
     df = read_table(args.data)
     target, env, predictors = _icp_columns(df, args)
-    result = icp(df[predictors], df[target].to_numpy(), df[env].to_numpy(),
+    result = icp_from_arrays(df[predictors], df[target].to_numpy(), df[env].to_numpy(),
                  alpha=args.alpha, test=args.test, max_set_size=args.max_set_size,
                  preselection=args.preselection, max_preselected=args.max_preselected,
                  progress=False if args.quiet else None)

@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 
 from ._argparse import OneLineErrorParser, UsageError, int_at_least
-from .causal import icp
+from .causal import icp_from_arrays
 
 
 def example_data(n_per_environment: int = 500, seed: int = 0) -> tuple[pd.DataFrame,
@@ -49,7 +49,7 @@ def example_data(n_per_environment: int = 500, seed: int = 0) -> tuple[pd.DataFr
 
 def run_icp_example(alpha: float, n: int, seed: int, json_path: str | None) -> int:
     X, y, env = example_data(n, seed)
-    result = icp(X, y, env, alpha=alpha)
+    result = icp_from_arrays(X, y, env, alpha=alpha)
     print(result.summary())
     print("\ntrue causal parents of Y: X1, X2")
     if json_path:

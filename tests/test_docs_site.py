@@ -72,7 +72,7 @@ def test_api_reference_has_no_raw_markup(site):
         outside_code = re.sub(r"<pre\b.*?</pre>|<code\b.*?</code>", "", text, flags=re.S)
         assert "&gt;&gt;&gt;" not in outside_code, page.name
     api = (site_dir / "api.html").read_text()
-    assert 'href="#icp_rl.causal.icp"' in api  # e.g. [`icp_rl.icp`][...] links
+    assert 'href="#icp_rl.icp"' in api  # e.g. [`icp_rl.icp`][...] links
 
 
 def test_docstring_examples_are_in_examples_sections():

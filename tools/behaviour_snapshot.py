@@ -805,10 +805,10 @@ def define_causal_cases() -> None:
     from icp_rl.causal import EnvironmentMoments
 
     P = {"progress": False}
-    case("causal.icp/numpy_four", lambda: causal.icp(*four(), **P))
-    case("causal.icp/pandas_exact", lambda: (lambda X, y, e: causal.icp(
+    case("causal.icp/numpy_four", lambda: causal.icp_from_arrays(*four(), **P))
+    case("causal.icp/pandas_exact", lambda: (lambda X, y, e: causal.icp_from_arrays(
         pd.DataFrame(X, columns=list("abcd")), y, e, test="exact", **P))(*four()))
-    case("causal.icp/rejected", lambda: causal.icp(*rejected_data(), **P))
+    case("causal.icp/rejected", lambda: causal.icp_from_arrays(*rejected_data(), **P))
 
     def moments_of(X, y, env):
         labels, codes = np.unique(env, return_inverse=True)

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ..causal import icp, invariant_ancestry_search, nonlinear_icp
+from ..causal import icp_from_arrays, invariant_ancestry_search_from_arrays, nonlinear_icp
 from ..causal.ancestry import ancestry_from_search
 from ..causal.engines.block import icp_from_block
 from ..causal.invariance.nonlinear import (
@@ -163,14 +163,13 @@ def _linear_search(design: _Design, target: int, candidates: Sequence[int],
     X = pd.DataFrame(design.Z[:, list(candidates)], columns=names)
     cov = design.Z[:, list(covariates)] if covariates else None
     if o.method == "ias":
-        return invariant_ancestry_search(X, design.Z[:, target], design.environment,
-                                         covariates=cov, family="gaussian", alpha=alpha,
-                                         test=o.test, max_set_size=o.max_set_size,
-                                         progress=o.progress)
-    return icp(X, design.Z[:, target], design.environment, covariates=cov,
-               family="gaussian", alpha=alpha, test=o.test, max_set_size=o.max_set_size,
-               progress=o.progress, preselection=o.preselection,
-               max_preselected=o.max_preselected)
+        return invariant_ancestry_search_from_arrays(
+            X, design.Z[:, target], design.environment, covariates=cov, family="gaussian",
+            alpha=alpha, test=o.test, max_set_size=o.max_set_size, progress=o.progress)
+    return icp_from_arrays(X, design.Z[:, target], design.environment, covariates=cov,
+                           family="gaussian", alpha=alpha, test=o.test,
+                           max_set_size=o.max_set_size, progress=o.progress,
+                           preselection=o.preselection, max_preselected=o.max_preselected)
 
 
 def _ancestor_support(result: Any) -> dict[int, float]:

@@ -91,7 +91,7 @@ def select_causal_state(
     max_set_size : int, optional
         Largest set size to test (default: all sizes). It bounds every ICP call.
     test : str or callable, optional
-        The invariance test, passed to [`icp_rl.icp`][icp_rl.causal.icp] or, for a
+        The invariance test, passed to [`icp_rl.icp`][icp_rl.icp] or, for a
         nonlinear model, to
         [`icp_rl.nonlinear_icp`][icp_rl.causal.nonlinear_icp.nonlinear_icp]. The default
         None is the model's own test: ``"approximate"`` for ``model="linear"``,
@@ -143,7 +143,7 @@ def select_causal_state(
     method : {"icp", "ias"}, default "icp"
         For ``model="linear"``: ``"icp"`` takes each target's parents by ICP (above);
         ``"ias"`` takes each target's ancestors among the current state by
-        [`icp_rl.invariant_ancestry_search`][icp_rl.causal.invariant_ancestry_search]:
+        [`icp_rl.invariant_ancestry_search`][icp_rl.invariant_ancestry_search]:
         one search gives the reward's ancestors, and the iteration adds the ancestors of
         each selected variable's next value. Bonferroni accounting: at most d + 1 searches
         run (d = ``state_dim``: the reward and each state variable once), each at
@@ -186,7 +186,7 @@ def select_causal_state(
         For high-dimensional states: each ICP call first preselects ``max_preselected``
         candidate state variables on the pooled data. ``"lasso"``, ``"stability"`` and
         ``"boosting"`` with ``model="linear"``
-        (see [`icp_rl.icp`][icp_rl.causal.icp]);
+        (see [`icp_rl.icp`][icp_rl.icp]);
         ``"random_forest"`` (impurity importance, R's ``varSelectionRF``) with a nonlinear
         model (see [`icp_rl.nonlinear_icp`][icp_rl.causal.nonlinear_icp.nonlinear_icp]): its
         search then costs ``2^max_preselected`` sets per target instead of ``2^p``. A

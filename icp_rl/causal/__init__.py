@@ -4,9 +4,11 @@ The tree, by floor, from the top down: a module imports only from its own floor 
 floors below it (the two leaves ``plots`` and ``preselection`` import nothing from
 ``icp_rl.causal``, so any floor may use them).
 
-- the methods (the front doors): ``front`` ([`icp`][icp_rl.causal.icp] on rows: input
+- the methods (the front doors): ``front``
+  ([`icp_from_arrays`][icp_rl.causal.icp_from_arrays] on rows: input
   checks, covariates, candidates, preselection, dispatch to the linear or the logistic
-  engine), ``ancestry`` ([`invariant_ancestry_search`][icp_rl.causal.invariant_ancestry_search]),
+  engine), ``ancestry``
+  ([`invariant_ancestry_search_from_arrays`][icp_rl.causal.invariant_ancestry_search_from_arrays]),
   ``hidden_icp`` (ICP under hidden variables), ``nonlinear_icp`` (nonlinear ICP),
   ``estimator`` (the scikit-learn selector ``ICP``), and the leaves ``preselection`` (lasso,
   stability, boosting) and ``plots``;
@@ -37,28 +39,31 @@ floors below it (the two leaves ``plots`` and ``preselection`` import nothing fr
   ``interventions``, random ``generators``).
 
 The public names are those below (most also as ``icp_rl.<name>``); the modules behind them
-may move.
+may move. [`icp_rl.icp`][icp_rl.icp] and
+[`icp_rl.invariant_ancestry_search`][icp_rl.invariant_ancestry_search], which also take
+table sources (``icp_rl.io``, which this package may not import), live above it and run
+``icp_from_arrays`` and ``invariant_ancestry_search_from_arrays`` on arrays.
 """
 
 from ._kernels import load_compiled_kernels
 from .ancestry import (
     IASResult,
-    invariant_ancestry_search,
+    invariant_ancestry_search_from_arrays,
     invariant_ancestry_search_from_moments,
 )
 from .engines.linear import icp_from_moments
 from .engines.logistic import classification_icp
-from .front import icp
+from .front import icp_from_arrays
 from .hidden_icp import HiddenICPResult, hidden_icp
 from .moments import EnvironmentMoments, Moments
 from .nonlinear_icp import NonlinearICPResult, nonlinear_icp
 from .results.icp import EnvironmentSummary, ICPResult, SetCoefficients
 
 __all__ = [
-    "icp",
+    "icp_from_arrays",
     "icp_from_moments",
     "load_compiled_kernels",
-    "invariant_ancestry_search",
+    "invariant_ancestry_search_from_arrays",
     "invariant_ancestry_search_from_moments",
     "IASResult",
     "classification_icp",

@@ -10,7 +10,7 @@ of all invariant sets, lies in every minimally invariant set, so ICP's output is
 of IAS's.
 
 The statistics run on the p-values of
-[`icp_rl.icp`][icp_rl.causal.icp] /
+[`icp_rl.icp`][icp_rl.icp] /
 [`icp_rl.icp_from_moments`][icp_rl.causal.icp_from_moments] (one pass over
 the sets; ``result.set_pvalues``); the minimality check
 ([`minimal_accepted_sets`][icp_rl.causal.search.minimal.minimal_accepted_sets]) is a single
@@ -28,7 +28,7 @@ import numpy as np
 from ._validation import check_alpha, check_max_set_size
 from .engines._restrict import resolve_candidates
 from .engines.linear import icp_from_moments
-from .front import binary_target, icp
+from .front import binary_target, icp_from_arrays
 from .moments import EnvironmentMoments
 from .options import check_options
 from .results.ancestry import IASResult
@@ -36,7 +36,7 @@ from .results.icp import ICPResult
 from .search.minimal import minimal_accepted_sets
 from .search.sets import SetPValues, count_subsets
 
-__all__ = ["invariant_ancestry_search", "invariant_ancestry_search_from_moments",
+__all__ = ["invariant_ancestry_search_from_arrays", "invariant_ancestry_search_from_moments",
            "ancestry_from_search", "minimal_accepted_sets", "IASResult"]
 
 
@@ -79,7 +79,7 @@ def _search_size(X: object, candidates: object) -> int:
     return len(resolve_candidates(candidates, names))
 
 
-def invariant_ancestry_search(
+def invariant_ancestry_search_from_arrays(
     X: object,
     y: object,
     environments: object,
@@ -95,10 +95,15 @@ def invariant_ancestry_search(
     seed: int = 0,
     family: str = "auto",
 ) -> IASResult:
-    """Invariant Ancestry Search: ancestors of ``y`` among the columns of ``X``.
+    """Invariant Ancestry Search: ancestors of ``y`` among the columns of ``X``, arrays in
+    memory.
+
+    The array form of
+    [`icp_rl.invariant_ancestry_search`][icp_rl.invariant_ancestry_search], which also
+    takes table sources by column name.
 
     Every set S of at most ``m = max_set_size`` predictors is tested for invariance with
-    the tests of [`icp_rl.icp`][icp_rl.causal.icp]; the estimate is the union
+    the tests of [`icp_rl.icp`][icp_rl.icp]; the estimate is the union
     of the *minimally invariant* sets: sets accepted (p-value > the per-set level) none
     of whose strict subsets is accepted (Mogensen, Thams & Peters, "Invariant Ancestry
     Search", ICML 2022, arXiv:2202.00913: minimal invariance and the procedures IAS and
@@ -133,7 +138,7 @@ def invariant_ancestry_search(
     minimal. On random linear SCMs with a few hundred rows per environment the error rate
     is several times ``alpha`` and grows with p; see ``benchmarks/ias.py``.
 
-    ICP. ``result.icp_result`` is [`icp_rl.icp`][icp_rl.causal.icp] run at
+    ICP. ``result.icp_result`` is [`icp_rl.icp`][icp_rl.icp] run at
     the per-set level on the same p-values; whenever the empty set is rejected at
     ``alpha0``, its estimate is a subset of ``result.ancestors`` (every accepted set
     contains the intersection of all accepted sets). ICP at the unadjusted ``alpha`` need
@@ -149,7 +154,7 @@ def invariant_ancestry_search(
     alpha : float, default 0.05
         Level of the guarantee.
     test : {"approximate", "exact", "robust"} or callable, default "approximate"
-        Passed to [`icp_rl.icp`][icp_rl.causal.icp] (any test it accepts).
+        Passed to [`icp_rl.icp`][icp_rl.icp] (any test it accepts).
     max_set_size : int, optional
         Largest set size to test (default: all sizes). This is ``m`` (IAS_m when it is
         less than p).
@@ -161,16 +166,16 @@ def invariant_ancestry_search(
         ``alpha / max_minimal_sets``. Default ``C(m)`` (always valid).
     covariates : array-like of shape (n, c), optional
         Columns in every regression, never selected (as in
-        [`icp_rl.icp`][icp_rl.causal.icp]).
+        [`icp_rl.icp`][icp_rl.icp]).
     candidates : sequence of names or indices, optional
         Search only these columns (p = their number in ``C(m)``).
     progress : bool, optional
         Show a progress bar (tqdm, on stderr): True always, False never, None only for
         large searches.
     seed : int, default 0
-        As in [`icp_rl.icp`][icp_rl.causal.icp] (a numpy Generator or None also serve).
+        As in [`icp_rl.icp`][icp_rl.icp] (a numpy Generator or None also serve).
     family : {"auto", "gaussian", "binomial"}, default "auto"
-        As in [`icp_rl.icp`][icp_rl.causal.icp].
+        As in [`icp_rl.icp`][icp_rl.icp].
 
     Returns
     -------
@@ -179,14 +184,14 @@ def invariant_ancestry_search(
     Examples
     --------
     >>> import numpy as np
-    >>> import icp_rl
+    >>> from icp_rl.causal import invariant_ancestry_search_from_arrays
     >>> rng = np.random.default_rng(0)
     >>> env = np.repeat([0, 1, 2], 400)
     >>> x1 = rng.normal(size=1200) + 1.5 * env      # intervened on; an ancestor of y
     >>> x2 = x1 + rng.normal(size=1200)             # the parent of y
     >>> y = x2 + rng.normal(size=1200)
     >>> x3 = y + rng.normal(size=1200)              # a child of y
-    >>> result = icp_rl.invariant_ancestry_search(np.column_stack([x1, x2, x3]), y, env)
+    >>> result = invariant_ancestry_search_from_arrays(np.column_stack([x1, x2, x3]), y, env)
     >>> result.ancestor_names, result.icp_result.causal_names
     (('X1', 'X2'), ())
     >>> [result.names_of(S) for S in result.minimal_invariant_sets]  # {X1} and {X2} block E
@@ -200,8 +205,8 @@ def invariant_ancestry_search(
     m = check_max_set_size(opts.max_set_size, p_search)
     n_sets = count_subsets(p_search, m)
     level, level0, divisor = _levels(alpha, alpha0, max_minimal_sets, n_sets)
-    search = icp(X, y, environments, alpha=level, test=opts.test, max_set_size=m,
-                 progress=opts.progress, covariates=covariates, candidates=candidates,
+    search = icp_from_arrays(X, y, environments, alpha=level, test=opts.test, max_set_size=m,
+                             progress=opts.progress, covariates=covariates, candidates=candidates,
                  seed=opts.seed, family=opts.family)
     searched = tuple(search.preselected) if search.preselected is not None else tuple(
         range(len(search.feature_names)))
@@ -225,8 +230,8 @@ def invariant_ancestry_search_from_moments(
     """IAS from per-environment moments of ``[X, (covariates,) y]`` (e.g. streamed chunks).
 
     The moments-based counterpart of
-    [`invariant_ancestry_search`][icp_rl.causal.invariant_ancestry_search], on
-    [`icp_rl.icp_from_moments`][icp_rl.causal.icp_from_moments].
+    [`invariant_ancestry_search_from_arrays`][icp_rl.causal.invariant_ancestry_search_from_arrays],
+    on [`icp_rl.icp_from_moments`][icp_rl.causal.icp_from_moments].
 
     Parameters
     ----------
@@ -237,7 +242,7 @@ def invariant_ancestry_search_from_moments(
     labels : sequence
         The environment labels, one per entry of ``moments.per_environment``.
     alpha, test, max_set_size, alpha0, max_minimal_sets, progress
-        As in [`invariant_ancestry_search`][icp_rl.causal.invariant_ancestry_search]
+        As in [`invariant_ancestry_search`][icp_rl.invariant_ancestry_search]
         (checked as there).
     rows, n_covariates
         As in [`icp_rl.icp_from_moments`][icp_rl.causal.icp_from_moments].
@@ -275,7 +280,7 @@ def ancestry_from_search(search: Callable[..., ICPResult], p: int,
     """IAS on any exhaustive ICP search over ``p`` columns (for example from a block of
     moments): ``search(alpha=..., max_set_size=...)`` must return an ``ICPResult`` with
     every set's p-value; the levels are those of
-    [`invariant_ancestry_search`][icp_rl.causal.invariant_ancestry_search].
+    [`invariant_ancestry_search`][icp_rl.invariant_ancestry_search].
     """
     alpha = check_alpha(alpha)
     m = check_max_set_size(max_set_size, p)

@@ -10,7 +10,7 @@ from sklearn.base import BaseEstimator
 from sklearn.feature_selection import SelectorMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from .front import binary_target, icp
+from .front import binary_target, icp_from_arrays
 from .options import check_options
 
 __all__ = ["ICP", "SingleEnvironmentWarning"]
@@ -23,7 +23,7 @@ class SingleEnvironmentWarning(UserWarning):
 class ICP(SelectorMixin, BaseEstimator):
     """Invariant causal prediction as a scikit-learn feature selector.
 
-    ``fit(X, y, environments=...)`` runs [`icp_rl.icp`][icp_rl.causal.icp];
+    ``fit(X, y, environments=...)`` runs [`icp_rl.icp`][icp_rl.icp];
     ``transform`` keeps the estimated causal columns. ``fit`` checks the parameters as
     ``icp`` does, with the same messages, before it fits.
 
@@ -32,20 +32,20 @@ class ICP(SelectorMixin, BaseEstimator):
     alpha : float, default 0.05
         Level of the invariance tests and of the confidence intervals.
     test : {"approximate", "normal", "exact", "robust"} or callable, default "approximate"
-        As in [`icp_rl.icp`][icp_rl.causal.icp].
+        As in [`icp_rl.icp`][icp_rl.icp].
     max_set_size : int, optional
         Largest set size to test (default: all sizes).
     gof : float, optional
         The model is rejected when the best set's p-value is <= ``gof``; default
         ``max(0.01, alpha)``.
     stop_if_empty : bool, default False
-        As in [`icp_rl.icp`][icp_rl.causal.icp].
+        As in [`icp_rl.icp`][icp_rl.icp].
     progress : bool, default False
         Show a progress bar (tqdm, on stderr): True always, False never, None only for
         large searches. The default False (``icp``: None) because scikit-learn estimators
         are silent unless asked: a grid search or a pipeline fits many of them.
     preselection : {None, "lasso", "stability", "boosting"}, default None
-        As in [`icp_rl.icp`][icp_rl.causal.icp].
+        As in [`icp_rl.icp`][icp_rl.icp].
     max_preselected : int, default 8
         How many candidates a preselection keeps (it runs only when there are more
         candidates than this).
@@ -109,7 +109,7 @@ class ICP(SelectorMixin, BaseEstimator):
         Xf = X
         if feature_names is not None:
             Xf = pd.DataFrame(X, columns=[str(c) for c in feature_names])
-        result = icp(Xf, y, environments, **self._options())
+        result = icp_from_arrays(Xf, y, environments, **self._options())
         self.result_ = result
         self.causal_set_ = result.causal_set
         self.accepted_sets_ = result.accepted_sets

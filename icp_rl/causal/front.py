@@ -1,4 +1,6 @@
-"""The front door of linear ICP: [`icp`][icp_rl.causal.icp] on rows.
+"""The front door of linear ICP on arrays:
+[`icp_from_arrays`][icp_rl.causal.icp_from_arrays], behind
+[`icp_rl.icp`][icp_rl.icp].
 
 It checks the input, adds the covariates, narrows the search to the candidates (or a
 preselection of them), and hands binary targets to the logistic engine
@@ -29,10 +31,10 @@ from .options import ICPOptions, check_options
 from .preselection import preselect
 from .results.icp import ICPResult
 
-__all__ = ["icp", "binary_target"]
+__all__ = ["icp_from_arrays", "binary_target"]
 
 
-def icp(
+def icp_from_arrays(
     X: object,
     y: object,
     environments: object,
@@ -51,7 +53,10 @@ def icp(
     family: str = "auto",
     feature_names: Sequence[str] | None = None,
 ) -> ICPResult:
-    """Invariant causal prediction of ``y`` from the columns of ``X``.
+    """Invariant causal prediction of ``y`` from the columns of ``X``, arrays in memory.
+
+    The array form of [`icp_rl.icp`][icp_rl.icp], which also takes table sources (Parquet,
+    pyarrow Datasets, Dask) by column name.
 
     Every subset S of the predictors (up to ``max_set_size`` members, the empty set
     included) is tested for invariance of the linear model of y on X_S across the
@@ -127,13 +132,13 @@ def icp(
     Examples
     --------
     >>> import numpy as np
-    >>> import icp_rl
+    >>> from icp_rl.causal import icp_from_arrays
     >>> rng = np.random.default_rng(1)
     >>> env = np.repeat([0, 1, 2], 300)
     >>> x1 = rng.normal(size=900) + env            # intervened on
     >>> y = 2.0 * x1 + rng.normal(size=900)
     >>> x2 = y + rng.normal(size=900) + 2 * (env == 2)
-    >>> result = icp_rl.icp(np.column_stack([x1, x2]), y, env)
+    >>> result = icp_from_arrays(np.column_stack([x1, x2]), y, env)
     >>> result.causal_names
     ('X1',)
     """
@@ -201,7 +206,7 @@ def _choose_candidates(data: ValidatedData, moments: EnvironmentMoments, candida
 
 
 def binary_target(y: object, family: object) -> bool:
-    """Whether ``icp`` fits ``y`` by logistic regression: ``family="binomial"``, or
+    """Whether ``icp_from_arrays`` fits ``y`` by logistic regression: ``family="binomial"``, or
     ``"auto"`` and exactly two distinct values (R's rule).
 
     Examples

@@ -17,7 +17,7 @@ from scipy import stats
 import icp_rl
 from icp_rl.causal import (
     EnvironmentMoments,
-    invariant_ancestry_search,
+    invariant_ancestry_search_from_arrays,
     invariant_ancestry_search_from_moments,
 )
 from icp_rl.causal.scm import random_environments, random_scm
@@ -103,7 +103,7 @@ def test_agrees_with_row_based_reference(test, seed):
     X, y, e = scm.sample_environments({k: 150 for k in envs}, envs, rng=seed)
     codes = pd.factorize(pd.Series(e))[0]
     for m in (2, 5):
-        result = invariant_ancestry_search(X, y, e, test=test, max_set_size=m)
+        result = invariant_ancestry_search_from_arrays(X, y, e, test=test, max_set_size=m)
         ref = all_set_pvalues(X.to_numpy(), y, codes, test=test, max_size=m)
         for S, pv in ref.items():
             assert result.set_pvalues[S] == pytest.approx(pv, rel=1e-6, abs=1e-12)
@@ -122,15 +122,15 @@ def test_bonferroni_level_is_alpha_over_the_number_of_sets(p, m):
     X = rng.normal(size=(120, p))
     y = X[:, 0] + rng.normal(size=120)
     e = np.repeat([0, 1, 2], 40)
-    result = invariant_ancestry_search(X, y, e, alpha=0.1, max_set_size=m)
+    result = invariant_ancestry_search_from_arrays(X, y, e, alpha=0.1, max_set_size=m)
     mm = p if m is None else min(m, p)
     n_sets = sum(comb(p, i) for i in range(mm + 1))
     assert result.n_sets == n_sets == result.n_sets_tested == result.correction
     assert result.level == pytest.approx(0.1 / n_sets)
     assert result.alpha0 == result.level  # the default: the empty set at the same level
     assert result.icp_result.alpha == pytest.approx(result.level)
-    bound = invariant_ancestry_search(X, y, e, alpha=0.1, max_set_size=m, alpha0=1e-6,
-                                      max_minimal_sets=1)
+    bound = invariant_ancestry_search_from_arrays(X, y, e, alpha=0.1, max_set_size=m,
+                                                  alpha0=1e-6, max_minimal_sets=1)
     assert bound.level == pytest.approx(0.1) and bound.alpha0 == 1e-6
 
 
@@ -139,7 +139,7 @@ def test_empty_set_not_rejected_gives_empty_output():
     e = np.repeat([0, 1], 200)
     X = rng.normal(size=(400, 3)) + np.array([1.0, 0, 0]) * e[:, None]  # X1 is shifted...
     y = rng.normal(size=400)                                             # ...but not y's cause
-    result = invariant_ancestry_search(X, y, e)
+    result = invariant_ancestry_search_from_arrays(X, y, e)
     assert result.empty_set_pvalue > result.alpha0
     assert not result.empty_set_rejected
     assert result.ancestors == frozenset()
@@ -153,10 +153,10 @@ def test_alpha0_decides_the_empty_set():
     x1 = rng.normal(size=600) + 0.35 * e
     y = x1 + rng.normal(size=600)
     X = np.column_stack([x1, rng.normal(size=600)])
-    loose = invariant_ancestry_search(X, y, e, alpha=0.05)
+    loose = invariant_ancestry_search_from_arrays(X, y, e, alpha=0.05)
     p0 = loose.empty_set_pvalue
     assert loose.empty_set_rejected and 1e-12 < p0 < loose.level
-    strict = invariant_ancestry_search(X, y, e, alpha=0.05, alpha0=p0 / 2)
+    strict = invariant_ancestry_search_from_arrays(X, y, e, alpha=0.05, alpha0=p0 / 2)
     assert not strict.empty_set_rejected and strict.ancestors == frozenset()
     assert loose.ancestors == frozenset({0})
 
@@ -164,7 +164,8 @@ def test_alpha0_decides_the_empty_set():
 def test_alpha0_above_alpha_is_refused():
     X = np.random.default_rng(0).normal(size=(60, 2))
     with pytest.raises(ValueError, match="alpha0"):
-        invariant_ancestry_search(X, X[:, 0], np.repeat([0, 1], 30), alpha=0.05, alpha0=0.1)
+        invariant_ancestry_search_from_arrays(X, X[:, 0], np.repeat([0, 1], 30), alpha=0.05,
+                                              alpha0=0.1)
 
 
 @pytest.mark.parametrize("kwargs,error,match", [
@@ -179,12 +180,12 @@ def test_alpha0_above_alpha_is_refused():
 def test_bad_arguments_are_named(kwargs, error, match):
     X = np.random.default_rng(0).normal(size=(60, 2))
     with pytest.raises(error, match=match):
-        invariant_ancestry_search(X, X[:, 0], np.repeat([0, 1], 30), **kwargs)
+        invariant_ancestry_search_from_arrays(X, X[:, 0], np.repeat([0, 1], 30), **kwargs)
 
 
 def test_one_dimensional_X_is_refused_clearly():
     with pytest.raises(ValueError, match="2-dimensional"):
-        invariant_ancestry_search(np.zeros(10), np.zeros(10), np.repeat([0, 1], 5))
+        invariant_ancestry_search_from_arrays(np.zeros(10), np.zeros(10), np.repeat([0, 1], 5))
 
 
 # ------------------------------------------------------------------ population (an oracle)
@@ -224,7 +225,7 @@ def test_error_rate_within_binomial_bound_at_large_n():
         scm = random_scm(6, 2.0, rng=rng)
         envs = random_environments(scm, 3, rng=rng, kinds=("shift", "do"))
         X, y, e = scm.sample_environments({k: 10_000 for k in envs}, envs, rng=rng)
-        result = invariant_ancestry_search(X, y, e, alpha=alpha)
+        result = invariant_ancestry_search_from_arrays(X, y, e, alpha=alpha)
         found = {scm.predictors[j] for j in result.ancestors}
         errors += not found <= scm.ancestors()
         nonempty += bool(found)
@@ -242,7 +243,7 @@ def decisions_stable(result, margin=1e-6):
 @PROPERTY_SETTINGS
 @given(multi_environment_data(max_variables=6))
 def test_icp_estimate_is_within_ias(data):
-    result = invariant_ancestry_search(data.X, data.y, data.environments)
+    result = invariant_ancestry_search_from_arrays(data.X, data.y, data.environments)
     direct = icp_rl.icp(data.X, data.y, data.environments, alpha=result.level)
     assert direct.causal_set == result.icp_estimate
     if result.empty_set_rejected:
@@ -257,13 +258,13 @@ def test_icp_estimate_is_within_ias(data):
 @PROPERTY_SETTINGS
 @given(multi_environment_data(max_variables=5), st.randoms(use_true_random=False))
 def test_invariant_to_row_and_column_permutation(data, rnd):
-    base = invariant_ancestry_search(data.X, data.y, data.environments)
+    base = invariant_ancestry_search_from_arrays(data.X, data.y, data.environments)
     n, p = data.X.shape
     rows, cols = list(range(n)), list(range(p))
     rnd.shuffle(rows)
     rnd.shuffle(cols)
-    moved = invariant_ancestry_search(data.X.iloc[rows, cols], data.y[rows],
-                                      data.environments[rows])
+    moved = invariant_ancestry_search_from_arrays(data.X.iloc[rows, cols], data.y[rows],
+                                                  data.environments[rows])
     if decisions_stable(base, 1e-4):
         assert frozenset(cols[j] for j in moved.ancestors) == base.ancestors
         assert {frozenset(cols[j] for j in S) for S in moved.minimal_invariant_sets} == set(
@@ -275,9 +276,9 @@ def test_invariant_to_row_and_column_permutation(data, rnd):
 @PROPERTY_SETTINGS
 @given(multi_environment_data(max_variables=5))
 def test_invariant_to_relabelled_environments(data):
-    base = invariant_ancestry_search(data.X, data.y, data.environments)
+    base = invariant_ancestry_search_from_arrays(data.X, data.y, data.environments)
     labels = pd.Categorical([f"env-{e * 7}" for e in data.environments])
-    moved = invariant_ancestry_search(data.X, data.y, labels)
+    moved = invariant_ancestry_search_from_arrays(data.X, data.y, labels)
     if decisions_stable(base, 1e-4):
         assert moved.ancestors == base.ancestors
         assert moved.minimal_invariant_sets == base.minimal_invariant_sets
@@ -287,10 +288,10 @@ def test_invariant_to_relabelled_environments(data):
 @given(multi_environment_data(max_variables=5),
        st.lists(st.floats(1e-3, 1e3), min_size=6, max_size=6), st.floats(1e-3, 1e3))
 def test_invariant_to_rescaling(data, scales, y_scale):
-    base = invariant_ancestry_search(data.X, data.y, data.environments)
+    base = invariant_ancestry_search_from_arrays(data.X, data.y, data.environments)
     p = data.X.shape[1]
-    moved = invariant_ancestry_search(data.X * np.asarray(scales[:p]) - 3.0,
-                                      data.y * y_scale + 5.0, data.environments)
+    moved = invariant_ancestry_search_from_arrays(data.X * np.asarray(scales[:p]) - 3.0,
+                                                  data.y * y_scale + 5.0, data.environments)
     if decisions_stable(base, 1e-3):
         assert moved.ancestors == base.ancestors
         assert moved.minimal_invariant_sets == base.minimal_invariant_sets
@@ -311,7 +312,7 @@ def _example(seed=0, n=400):
 @pytest.mark.parametrize("test", ["approximate", "exact", "robust"])
 def test_every_icp_test_passes_through(test):
     X, y, env = _example(3)
-    r = invariant_ancestry_search(X, y, env, test=test)
+    r = invariant_ancestry_search_from_arrays(X, y, env, test=test)
     assert r.test == test == r.icp_result.test
     assert {frozenset({0}), frozenset({1})} <= set(r.minimal_invariant_sets)
     assert r.icp_estimate <= r.ancestors
@@ -324,7 +325,7 @@ def test_every_icp_test_passes_through(test):
 
 def test_from_moments_equals_arrays():
     X, y, env = _example()
-    a = invariant_ancestry_search(X, y, env, max_set_size=3)
+    a = invariant_ancestry_search_from_arrays(X, y, env, max_set_size=3)
     mom = EnvironmentMoments.from_arrays(X.to_numpy(), y, env, 4)
     b = invariant_ancestry_search_from_moments(mom, list(X.columns), [0, 1, 2, 3],
                                                max_set_size=3)
@@ -335,21 +336,21 @@ def test_from_moments_equals_arrays():
 
 def test_candidates_and_covariates():
     X, y, env = _example(1)
-    r = invariant_ancestry_search(X, y, env, candidates=["b", "c", "d"])
+    r = invariant_ancestry_search_from_arrays(X, y, env, candidates=["b", "c", "d"])
     assert r.n_sets == 8 and r.searched == (1, 2, 3)
     assert r.ancestor_names == ("b",)
     assert all(S <= {1, 2, 3} for S in r.set_pvalues)
-    cov = invariant_ancestry_search(X[["a", "b", "c"]], y, env, covariates=X[["d"]])
+    cov = invariant_ancestry_search_from_arrays(X[["a", "b", "c"]], y, env, covariates=X[["d"]])
     assert cov.n_sets == 8 and cov.ancestor_names == ("a", "b")
     # Adjusting for a (which blocks the environment's path to y) makes the empty set
     # invariant: nothing is left to search for.
-    blocked = invariant_ancestry_search(X[["b", "c", "d"]], y, env, covariates=X[["a"]])
+    blocked = invariant_ancestry_search_from_arrays(X[["b", "c", "d"]], y, env, covariates=X[["a"]])
     assert not blocked.empty_set_rejected and blocked.ancestors == frozenset()
 
 
 def test_any_number_of_environments_and_output_formats():
     X, y, env = _example(2)
-    r = invariant_ancestry_search(X, y, env)
+    r = invariant_ancestry_search_from_arrays(X, y, env)
     assert len(r.environments) == 4
     assert r.ancestor_names == ("a", "b")
     assert r.minimal_invariant_sets == (frozenset({0}), frozenset({1}))

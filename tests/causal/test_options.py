@@ -24,9 +24,9 @@ from icp_rl.abstractions.misa_settings import MisaSettings
 from icp_rl.causal import (
     classification_icp,
     hidden_icp,
-    icp,
+    icp_from_arrays,
     icp_from_moments,
-    invariant_ancestry_search,
+    invariant_ancestry_search_from_arrays,
     invariant_ancestry_search_from_moments,
     nonlinear_icp,
 )
@@ -40,13 +40,13 @@ ROOT = Path(__file__).resolve().parents[2]
 
 #: The callable behind each entry point of ``ENTRY_POINTS`` (its signature is the contract).
 FUNCTIONS = {
-    "icp": icp,
+    "icp": icp_from_arrays,
     "icp_from_moments": icp_from_moments,
     "icp_from_block": icp_from_block,
     "classification_icp": classification_icp,
     "hidden_icp": hidden_icp,
     "nonlinear_icp": nonlinear_icp,
-    "invariant_ancestry_search": invariant_ancestry_search,
+    "invariant_ancestry_search": invariant_ancestry_search_from_arrays,
     "invariant_ancestry_search_from_moments": invariant_ancestry_search_from_moments,
     "ICP": ICP,
     "select_causal_state": select_causal_state,
@@ -339,9 +339,9 @@ def test_the_estimator_is_silent_by_default(monkeypatch):
 
     def spy(*args, **kwargs):
         seen.update(kwargs)
-        return icp(*args, **kwargs)
+        return icp_from_arrays(*args, **kwargs)
 
-    monkeypatch.setattr(estimator, "icp", spy)
+    monkeypatch.setattr(estimator, "icp_from_arrays", spy)
     X, y, env = _rows()
     ICP().fit(X, y, environments=env)
     assert seen["progress"] is False
@@ -364,12 +364,12 @@ def test_select_causal_state_cross_fits_on_two_folds():
 def test_the_tests_are_the_models_own():
     X, y, env = _rows()
     binary = (y > np.median(y)).astype(int)
-    assert icp(X, binary, env, test="bootstrap").test == "logistic:bootstrap"
-    assert invariant_ancestry_search(X, binary, env, test="bootstrap").test == \
+    assert icp_from_arrays(X, binary, env, test="bootstrap").test == "logistic:bootstrap"
+    assert invariant_ancestry_search_from_arrays(X, binary, env, test="bootstrap").test == \
         "logistic:bootstrap"
     with pytest.raises(ValueError, match=r"unknown test 'bootstrap'; valid tests are "
                                          r"\['approximate', 'normal', 'exact', 'robust'\]"):
-        icp(X, y, env, test="bootstrap")
+        icp_from_arrays(X, y, env, test="bootstrap")
     with pytest.raises(ValueError, match="test='robust' needs the rows"):
         _call("icp_from_block", test="robust")
 
@@ -406,14 +406,14 @@ def test_numpy_seeds_where_the_draws_are_numpys_only():
     binary = (y > np.median(y)).astype(int)
     for seed in (None, np.random.default_rng(3)):
         classification_icp(X, binary, env, test="bootstrap", n_bootstrap=20, seed=seed)
-        icp(X, y, env, seed=seed)
-        invariant_ancestry_search(X, y, env, seed=seed)
+        icp_from_arrays(X, y, env, seed=seed)
+        invariant_ancestry_search_from_arrays(X, y, env, seed=seed)
     for entry in ("nonlinear_icp", "select_causal_state"):
         with pytest.raises(TypeError) as caught:
             _call(entry, seed=np.random.default_rng(3))
         assert str(caught.value) == "seed must be an integer, got Generator"
     with pytest.raises(TypeError) as caught:
-        icp(X, y, env, seed="1")
+        icp_from_arrays(X, y, env, seed="1")
     assert str(caught.value) == "seed must be an integer, a numpy Generator or None, got str"
 
 
@@ -439,7 +439,7 @@ def test_a_binary_targets_stop_if_empty_only_stops():
     logistic = classification_icp(X, binary, env, stop_if_empty=True)
     assert logistic.causal_set == frozenset({0}) and logistic.complete
     assert frozenset({0, 1}) in logistic.set_pvalues
-    linear = icp(X, 2.0 * x1 + rng.normal(size=1200), env, stop_if_empty=True)
+    linear = icp_from_arrays(X, 2.0 * x1 + rng.normal(size=1200), env, stop_if_empty=True)
     assert linear.causal_set == frozenset({0}) and not linear.complete
     assert frozenset({0, 1}) not in linear.set_pvalues
 

@@ -33,8 +33,8 @@ def test_dask_dataframe_gives_the_in_memory_selection_on_threads(table):
 def test_dask_arrays_and_column_names_in_icp(table):
     df = table.to_dataframe()
     preds = ["obs_x1", "obs_x2", "obs_x3"]
-    ref = icp_rl.causal.icp(df[preds], df["next_obs_x2"].to_numpy(), df["environment"],
-                            family="gaussian")
+    ref = icp_rl.causal.icp_from_arrays(df[preds], df["next_obs_x2"].to_numpy(),
+                                        df["environment"], family="gaussian")
     X = da.from_array(df[preds].to_numpy(), chunks=(301, 2))
     y = da.from_array(df["next_obs_x2"].to_numpy(), chunks=250)
     with dask.config.set(scheduler="threads"):

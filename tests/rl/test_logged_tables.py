@@ -235,8 +235,8 @@ def test_one_pass_misa_equals_icp_on_the_rows():
         X = pd.DataFrame(t.observations, columns=list(t.state_names))
         y = t.rewards if target == "reward" else t.next_observations[
             :, t.state_names.index(target)]
-        ref = icp_rl.causal.icp(X, y, t.environment, alpha=0.05 / 4, covariates=t.actions,
-                                family="gaussian")
+        ref = icp_rl.causal.icp_from_arrays(X, y, t.environment, alpha=0.05 / 4,
+                                            covariates=t.actions, family="gaussian")
         np.testing.assert_allclose(res.pvalues, ref.pvalues, rtol=1e-8, atol=1e-12)
         assert res.model_rejected == ref.model_rejected
         if ref.conf_int is not None:
@@ -290,8 +290,9 @@ def test_icp_front_door_takes_column_names(parquet_files, tmp_path):
     t, folder = parquet_files
     df = t.to_dataframe()
     preds = ["obs_x1", "obs_x2", "obs_x3"]
-    ref = icp_rl.causal.icp(df[preds], df["next_obs_x2"].to_numpy(), df["environment"],
-                            covariates=df[["action_a1"]], family="gaussian")
+    ref = icp_rl.causal.icp_from_arrays(df[preds], df["next_obs_x2"].to_numpy(),
+                                        df["environment"], covariates=df[["action_a1"]],
+                                        family="gaussian")
     for source in (folder, df):
         got = icp_rl.icp(source, target="next_obs_x2", environment="environment",
                          predictors=preds, covariates=["action_a1"], batch_rows=64)

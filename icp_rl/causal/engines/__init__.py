@@ -14,6 +14,6 @@
 Both engines walk the subsets with [`search.walk`][icp_rl.causal.search.walk], test them
 with [`invariance`][icp_rl.causal.invariance] and run the compiled kernels of
 ``icp_rl.causal._kernels`` when numba is there. The front door on rows is
-[`icp_rl.causal.icp`][icp_rl.causal.icp] (``front``). This package's ``__init__`` imports
+[`icp_rl.icp`][icp_rl.icp] (``front``). This package's ``__init__`` imports
 nothing: import the module you need.
 """

@@ -4,7 +4,7 @@ When the moments of all columns of a table (say a transition's state, actions, r
 and next state) are computed once, every ICP call - any response, any predictors, any
 always-included covariates - runs from a sub-block of them without touching the rows
 again. Tests that need the rows (a callable ``test``, ``preselection="stability"``) are
-not available here; use [`icp_rl.icp`][icp_rl.causal.icp] on the rows for those.
+not available here; use [`icp_rl.icp`][icp_rl.icp] on the rows for those.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ def icp_from_block(
 ) -> ICPResult:
     """ICP of column ``response`` on columns ``predictors`` of the moments' columns.
 
-    Checks what [`icp_rl.icp`][icp_rl.causal.icp] checks on rows, from the moments: at
+    Checks what [`icp_rl.icp`][icp_rl.icp] checks on rows, from the moments: at
     least two
     environments with at least three rows each, a response that varies, finite values.
 
@@ -69,7 +69,7 @@ def icp_from_block(
         Used in error messages.
     alpha, test, max_set_size, gof, stop_if_empty, progress, candidates, preselection,
     max_preselected
-        As in [`icp_rl.icp`][icp_rl.causal.icp] (checked as there); ``test`` is
+        As in [`icp_rl.icp`][icp_rl.icp] (checked as there); ``test`` is
         ``"approximate"`` or ``"exact"`` and ``preselection`` ``"lasso"`` or ``"boosting"``
         (the others need the rows).
     rows : callable, optional

@@ -7,7 +7,7 @@ Gram-matrix engine (``_gram``) with the invariance tests of
 [`robust`][icp_rl.causal.invariance.robust] test, or a callable one on the rows) and walks
 the subsets with the shared [`search.walk`][icp_rl.causal.search.walk]; a small search with
 the compiled kernels tests the whole lattice in one pass instead. The front door on rows is
-[`icp`][icp_rl.causal.icp].
+[`icp`][icp_rl.icp].
 """
 
 from __future__ import annotations
@@ -89,7 +89,7 @@ def icp_from_moments(
     labels : sequence
         The environment labels, one per entry of ``moments.per_environment``.
     alpha, test, max_set_size, gof, stop_if_empty, progress
-        As in [`icp`][icp_rl.causal.icp] (checked as there).
+        As in [`icp`][icp_rl.icp] (checked as there).
     rows : tuple (X, y, codes) or callable, optional
         The rows ``[X, C]``, y and the environment codes, or a function returning them
         when first needed.

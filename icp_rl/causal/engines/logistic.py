@@ -299,7 +299,7 @@ def classification_icp(
     Every subset S of the predictors (up to ``max_set_size`` members, the empty set
     included) is tested for invariance of the logistic model of y on X_S across the
     environments; the estimated causal set is the intersection of the accepted sets. The
-    result has the same form and meaning as that of [`icp_rl.icp`][icp_rl.causal.icp].
+    result has the same form and meaning as that of [`icp_rl.icp`][icp_rl.icp].
 
     Parameters
     ----------

@@ -26,7 +26,7 @@ def _label(label: Any) -> Any:
 @dataclass(frozen=True)
 class IASResult(ResultBase):
     """Outcome of Invariant Ancestry Search,
-    [`icp_rl.invariant_ancestry_search`][icp_rl.causal.invariant_ancestry_search].
+    [`icp_rl.invariant_ancestry_search`][icp_rl.invariant_ancestry_search].
 
     Attributes
     ----------
@@ -54,7 +54,7 @@ class IASResult(ResultBase):
     searched : tuple of int or None
         The columns searched when restricted by ``candidates``; None for all.
     icp_result : ICPResult
-        [`icp_rl.icp`][icp_rl.causal.icp] at ``level`` on the same p-values
+        [`icp_rl.icp`][icp_rl.icp] at ``level`` on the same p-values
         (its estimate is a subset of ``ancestors`` whenever ``empty_set_rejected``).
     notes : tuple of str
         Why the output is empty, when it is.

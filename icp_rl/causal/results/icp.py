@@ -146,7 +146,7 @@ class SetCoefficients:
 
 @dataclass(frozen=True)
 class ICPResult(ResultBase):
-    """Outcome of [`icp_rl.icp`][icp_rl.causal.icp].
+    """Outcome of [`icp_rl.icp`][icp_rl.icp].
 
     Attributes
     ----------
