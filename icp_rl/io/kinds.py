@@ -51,6 +51,9 @@ class SourceKind:
     predicate: Callable[[Any], bool]
     opener: Callable[..., DataSource]
     builtin: bool = False
+    #: Classes whose instances are this kind and no other: recognised by one dictionary
+    #: look-up of ``type(obj)``, before any predicate runs (subclasses take the list).
+    types: tuple[type, ...] = ()
 
     def open(self, obj: Any, *, environment: str | None = None, layout: Any = None
              ) -> DataSource:
@@ -99,7 +102,8 @@ def _open_mapping(obj: Mapping, *, environment: str | None, layout: Any) -> Data
 
 _MAPPING = "mapping"
 BUILTIN_KINDS: tuple[SourceKind, ...] = (
-    SourceKind("dataframe", "pandas DataFrame", _is_dataframe, _open_frame, True),
+    SourceKind("dataframe", "pandas DataFrame", _is_dataframe, _open_frame, True,
+               (pd.DataFrame,)),
     SourceKind("parquet", "Parquet file, directory or glob (str or Path)", is_parquet_path,
                _open_parquet, True),
     SourceKind("dataset", "pyarrow.dataset.Dataset", is_pyarrow_dataset, _open_parquet, True),
@@ -108,6 +112,18 @@ BUILTIN_KINDS: tuple[SourceKind, ...] = (
                "environment)", _is_table_mapping, _open_mapping, True),
 )
 _REGISTERED: dict[str, SourceKind] = {}
+
+
+def _kinds_by_type() -> dict[type, SourceKind]:
+    """``type -> kind`` for the kinds that name their classes (the first kind wins)."""
+    out: dict[type, SourceKind] = {}
+    for kind in source_kinds():
+        for cls in kind.types:
+            out.setdefault(cls, kind)
+    return out
+
+
+_BY_TYPE: dict[type, SourceKind] = {}
 
 
 def source_kinds() -> tuple[SourceKind, ...]:
@@ -133,6 +149,9 @@ def recognise(obj: Any, *, nested: bool = True) -> SourceKind | None:
     >>> recognise({"a": pd.DataFrame(), "b": "b.parquet"}).name, recognise([1, 2])
     ('mapping', None)
     """
+    kind = _BY_TYPE.get(type(obj))
+    if kind is not None:
+        return kind
     for kind in source_kinds():
         if (nested or kind.name != _MAPPING) and kind.predicate(obj):
             return kind
@@ -219,8 +238,8 @@ def open_source(obj: Any, *, layout: Any = None, environment: str | None = None
 
 def register_source_kind(name: str, predicate: Callable[[Any], bool],
                          opener: Callable[..., DataSource], *,
-                         description: str | None = None, replace: bool = False
-                         ) -> SourceKind:
+                         description: str | None = None, replace: bool = False,
+                         types: tuple[type, ...] = ()) -> SourceKind:
     """Add a kind of table input, tried after the built-in kinds (in registration order).
 
     Parameters
@@ -235,6 +254,10 @@ def register_source_kind(name: str, predicate: Callable[[Any], bool],
         The kind in the message for unsupported inputs (default: ``name``).
     replace : bool
         Replace a registered kind of the same name (else that is a ValueError).
+    types : tuple of type, optional
+        Classes whose instances are this kind and no earlier one (the predicate must
+        accept them): they are recognised by a look-up of ``type(obj)`` before the
+        predicates run.
 
     Returns
     -------
@@ -264,8 +287,13 @@ def register_source_kind(name: str, predicate: Callable[[Any], bool],
     for arg, fn in (("predicate", predicate), ("opener", opener)):
         if not callable(fn):
             raise TypeError(f"{arg} must be callable, got {type(fn).__name__}")
-    kind = SourceKind(name, description or name, predicate, opener)
+    types = tuple(types)
+    if not all(isinstance(cls, type) for cls in types):
+        raise TypeError(f"types must be a tuple of classes, got {types!r}")
+    kind = SourceKind(name, description or name, predicate, opener, types=types)
     _REGISTERED[name] = kind
+    _BY_TYPE.clear()
+    _BY_TYPE.update(_kinds_by_type())
     return kind
 
 
@@ -275,3 +303,8 @@ def unregister_source_kind(name: str) -> None:
         raise ValueError(f"no registered source kind {name!r}; registered: "
                          f"{sorted(_REGISTERED)}")
     del _REGISTERED[name]
+    _BY_TYPE.clear()
+    _BY_TYPE.update(_kinds_by_type())
+
+
+_BY_TYPE.update(_kinds_by_type())

@@ -362,7 +362,8 @@ def _refuse_environment(obj: Any, *, environment: str | None, layout: Any) -> Da
 def register_rl_kinds() -> None:
     """Register the kinds of this module with ``icp_rl.io`` (again: replaced in place)."""
     register_source_kind("transition_table", lambda obj: isinstance(obj, TransitionTable),
-                         _open_table, description="icp_rl.rl.TransitionTable", replace=True)
+                         _open_table, description="icp_rl.rl.TransitionTable", replace=True,
+                         types=(TransitionTable,))
     for kind in BUFFER_KINDS:
         if kind.name == "gymnasium":
             register_source_kind("hdf5_episodes", is_hdf5_path, _open_hdf5,

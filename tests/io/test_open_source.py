@@ -321,3 +321,37 @@ def test_registered_kind_is_recognised_alone_and_in_a_mapping(frames):
     assert recognise(book) is None
     with pytest.raises(ValueError, match="no registered source kind 'logbook'"):
         unregister_source_kind("logbook")
+
+
+def test_kinds_that_name_their_classes_are_recognised_without_predicates():
+    """A kind registered with ``types=`` is found by ``type(obj)`` before any predicate
+    runs (the TransitionTables of select_causal_state skip the Parquet and Dask probes);
+    a subclass still goes through the predicates. Mutation: drop the type look-up in
+    ``recognise`` and the first assertion fails (the predicate is called)."""
+    from icp_rl.io import FrameSource
+    from icp_rl.io.kinds import recognise, register_source_kind, unregister_source_kind
+
+    calls = []
+
+    class Logbook:
+        pass
+
+    class Diary(Logbook):
+        pass
+
+    def predicate(obj):
+        calls.append(type(obj).__name__)
+        return isinstance(obj, Logbook)
+
+    kind = register_source_kind(
+        "logbook_by_type", predicate,
+        lambda obj, environment, layout: FrameSource(pd.DataFrame({"x": [1.0]})),
+        types=(Logbook,))
+    try:
+        assert recognise(Logbook()) is kind and calls == []
+        assert recognise(Diary()) is kind and calls == ["Diary"]
+    finally:
+        unregister_source_kind("logbook_by_type")
+    assert recognise(Logbook()) is None
+    with pytest.raises(TypeError, match="types must be a tuple of classes"):
+        register_source_kind("bad_types", predicate, lambda *a, **k: None, types=("x",))
