@@ -384,3 +384,28 @@ def test_fdr_is_controlled_on_random_scms(scm_runs):
     assert max(excess) <= 1e-12, max(excess)  # case by case, what the mean rests on
     assert lost == 0
     assert found > REPLICATES / 4  # it does discover
+
+
+def test_icp_result_true_discovery_bound_by_name_and_index():
+    """``ICPResult.true_discovery_bound`` is the closed-testing bound of the result's own
+    set p-values, by feature name or column index, never below |query & estimate|.
+    Mutation: returning the bound of all variables whatever the query fails the
+    single-variable cases."""
+    rng = np.random.default_rng(3)
+    env = np.repeat([0, 1, 2], 400)
+    x1 = rng.normal(size=1200) + env
+    x2 = 0.8 * x1 + rng.normal(size=1200) + (env == 1)
+    y = x1 + x2 + rng.normal(size=1200)
+    x3 = y + rng.normal(size=1200) + 2 * (env == 2)
+    res = icp_rl.icp(np.column_stack([x1, x2, x3]), y, env)
+    for query in ([0], [1], [2], [0, 1], [0, 1, 2]):
+        expected = true_discovery_bound(res.set_pvalues, 3, res.alpha, query)
+        assert res.true_discovery_bound(query) == expected
+        assert res.true_discovery_bound([res.feature_names[j] for j in query]) == expected
+        assert expected >= len(set(query) & res.causal_set)
+    assert res.true_discovery_bound() == true_discovery_bound(res.set_pvalues, 3, res.alpha)
+    assert res.true_discovery_bound("X3") == 0  # an effect of y is never certified here
+    with pytest.raises(ValueError, match="not a feature"):
+        res.true_discovery_bound(["X9"])
+    with pytest.raises(ValueError, match="column indices 0..2"):
+        res.true_discovery_bound([3])

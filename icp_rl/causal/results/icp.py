@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from ..error_control.bounds import icp_true_discovery_bound
 from ..search.sets import SetList, SetPValues
 from .base import ResultBase, json_float, json_label
 
@@ -221,6 +222,66 @@ class ICPResult(ResultBase):
     def names_of(self, subset: frozenset) -> tuple[str, ...]:
         """Feature names of a set of column indices."""
         return tuple(self.feature_names[j] for j in sorted(subset))
+
+    def true_discovery_bound(self, variables: Any = None, *, untested: str = "assume") -> int:
+        """At least how many of ``variables`` are causal predictors, at level 1 - alpha
+        simultaneously over every query (closed testing on this result's set p-values,
+        after Li & Goeman; see
+        [`true_discovery_bound`][icp_rl.causal.error_control.true_discovery_bound]).
+
+        The bound is the smallest overlap of ``variables`` with an accepted set; for the
+        estimated causal set it is its size, so nothing ICP found is lost, and it can be
+        positive where ICP's estimate is empty (every accepted set holds one of two
+        correlated parents, say). A rejected model gives 0.
+
+        Parameters
+        ----------
+        variables : sequence of str or int, optional
+            Feature names or 0-based column indices; default: every predictor.
+        untested : {"assume", "accept"}, default "assume"
+            Sets the search did not test (``max_set_size``, candidates, preselection):
+            ``"assume"`` ignores them (valid when the causal set was among the tested
+            sets, as for ICP's own estimate); ``"accept"`` counts them as accepted.
+
+        Returns
+        -------
+        int
+
+        Examples
+        --------
+        >>> import numpy as np, icp_rl
+        >>> rng = np.random.default_rng(1)
+        >>> env = np.repeat([0, 1, 2], 300)
+        >>> x1 = rng.normal(size=900) + env
+        >>> y = 2.0 * x1 + rng.normal(size=900)
+        >>> x2 = y + rng.normal(size=900) + 2 * (env == 2)
+        >>> res = icp_rl.icp(np.column_stack([x1, x2]), y, env)
+        >>> res.true_discovery_bound(), res.true_discovery_bound(["X1"])
+        (1, 1)
+        """
+        return icp_true_discovery_bound(self, self._column_indices(variables),
+                                        untested=untested)
+
+    def _column_indices(self, variables: Any) -> list[int] | None:
+        """0-based indices of feature names or indices (ValueError naming the bad one)."""
+        if variables is None:
+            return None
+        if isinstance(variables, (str, int, np.integer)):
+            variables = [variables]
+        out = []
+        for v in variables:
+            if isinstance(v, str):
+                if v not in self.feature_names:
+                    raise ValueError(f"variables names {v!r}, which is not a feature; the "
+                                     f"features are {list(self.feature_names)[:30]}")
+                out.append(self.feature_names.index(v))
+            elif isinstance(v, (int, np.integer)) and not isinstance(v, bool) \
+                    and 0 <= int(v) < len(self.feature_names):
+                out.append(int(v))
+            else:
+                raise ValueError(f"variables must hold feature names or column indices "
+                                 f"0..{len(self.feature_names) - 1}, got {v!r}")
+        return out
 
     def summary(self) -> str:
         """A readable table of the per-variable results."""
