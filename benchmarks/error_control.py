@@ -49,6 +49,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _results import machine_line, write_section  # noqa: E402
+
 import icp_rl  # noqa: E402
 from icp_rl.causal.error_control import fdr_discoveries, true_discovery_bound  # noqa: E402
 from icp_rl.causal.scm import SCM, Intervention, random_environments, random_scm  # noqa: E402
@@ -62,6 +65,8 @@ def parse_args(argv=None):
     ap.add_argument("--reps", type=int, default=None, help="problems per design (default 500)")
     ap.add_argument("--alpha", type=float, default=0.05)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-write", dest="write", action="store_false",
+                    help="do not write the error_control section of benchmarks/RESULTS.md")
     args = ap.parse_args(argv)
     args.reps = args.reps or (200 if args.quick else 500)
     return args
@@ -157,8 +162,22 @@ def run(args):
 def main(argv=None):
     args = parse_args(argv)
     getattr(icp_rl.causal, "load_compiled_kernels", lambda: None)()  # compiled engine if any
-    print(f"alpha = {args.alpha}, {args.reps} problems per design, seed {args.seed}\n")
-    print(run(args))
+    table = run(args)
+    command = "python benchmarks/error_control.py " + " ".join(sys.argv[1:] if argv is None
+                                                               else argv)
+    text = "\n".join([
+        "## ICP error control: simultaneous true discovery bounds and FDR "
+        "(benchmarks/error_control.py)", "",
+        f"`{command.strip()}`. {machine_line()} alpha = {args.alpha}, {args.reps} problems "
+        f"per design, seed {args.seed}. Columns: mean size of the true causal set, ICP's "
+        "mean discoveries and FWER, the mean simultaneous true discovery bound for the whole "
+        "predictor set, how often it exceeds ICP's discoveries, how often the bound for the "
+        "non-causal variables is >= 1 (a violation), and the e-Closure FDR procedure's mean "
+        "discoveries and FDR with the step and power calibrators (rates ± one standard "
+        "error).", "", table])
+    print(text)
+    if args.write:
+        write_section("error_control", text)
 
 
 if __name__ == "__main__":
