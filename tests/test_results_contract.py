@@ -15,6 +15,7 @@ result missing a method.
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import inspect
 import json
 import pkgutil
@@ -103,9 +104,12 @@ def build(name):
     raise KeyError(name)
 
 
+#: The linear experiment runs the paper's block MDP, a gymnasium environment: without the
+#: ``rl`` extra (the core suite) that one instance is left out.
+HAS_GYMNASIUM = importlib.util.find_spec("gymnasium") is not None
 CASES = ["icp", "icp_rejected", "hidden_icp", "nonlinear_icp", "ias", "causal_state",
          "model_irrelevance", "model_irrelevance_nonlinear", "f_test",
-         "generalization_report", "linear_experiment"]
+         "generalization_report"] + (["linear_experiment"] if HAS_GYMNASIUM else [])
 
 
 @pytest.fixture(scope="module")
@@ -243,6 +247,8 @@ def test_every_result_class_is_covered(results):
             yield from subclasses(sub)
 
     package = {c for c in subclasses(ResultBase) if c.__module__.startswith("icp_rl.")}
+    if not HAS_GYMNASIUM:
+        package = {c for c in package if c.__name__ != "LinearExperimentResult"}
     assert package <= {type(r) for r in results.values()}
 
 
