@@ -1,8 +1,9 @@
-"""``feature_names=``: names for the columns of a plain array X."""
+"""``feature_names=``: names for the columns of a plain array X, and columns named by
+name or index."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 import pandas as pd
@@ -45,3 +46,30 @@ def named_columns(X: object, feature_names: Sequence[str] | None) -> object:
         raise ValueError(f"feature_names has {len(names)} names for the {arr.shape[1]} "
                          "columns of X")
     return pd.DataFrame(arr, columns=names)
+
+
+def column_indices(columns: Iterable[object], feature_names: Sequence[str],
+                   argument: str) -> list[int]:
+    """0-based indices of columns given by name or index, in the order given; each is
+    checked, and an error names ``argument``.
+
+    Examples
+    --------
+    >>> column_indices(["b", 0], ("a", "b"), "candidates")
+    [1, 0]
+    """
+    p = len(feature_names)
+    out = []
+    for c in columns:
+        if isinstance(c, str):
+            if c not in feature_names:
+                raise ValueError(f"{argument}: unknown column {c!r}; columns are "
+                                 f"{list(feature_names)}")
+            out.append(list(feature_names).index(c))
+        elif isinstance(c, (int, np.integer)) and not isinstance(c, bool):
+            if not 0 <= int(c) < p:
+                raise ValueError(f"{argument}: index {int(c)} is outside 0..{p - 1}")
+            out.append(int(c))
+        else:
+            raise TypeError(f"{argument}: {c!r} is neither a column name nor an index")
+    return out

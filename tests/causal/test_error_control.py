@@ -405,7 +405,7 @@ def test_icp_result_true_discovery_bound_by_name_and_index():
         assert expected >= len(set(query) & res.causal_set)
     assert res.true_discovery_bound() == true_discovery_bound(res.set_pvalues, 3, res.alpha)
     assert res.true_discovery_bound("X3") == 0  # an effect of y is never certified here
-    with pytest.raises(ValueError, match="not a feature"):
+    with pytest.raises(ValueError, match="variables: unknown column 'X9'"):
         res.true_discovery_bound(["X9"])
-    with pytest.raises(ValueError, match="column indices 0..2"):
+    with pytest.raises(ValueError, match=r"variables: index 3 is outside 0\.\.2"):
         res.true_discovery_bound([3])

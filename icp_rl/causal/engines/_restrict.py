@@ -7,6 +7,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .._names import column_indices
 from ..moments import EnvironmentMoments
 from ..results.icp import ICPResult, SetCoefficients
 from ..search.sets import SetList, SetPValues, _index_dtype
@@ -16,24 +17,11 @@ __all__ = ["resolve_candidates", "restrict_moments", "expand_result"]
 
 def resolve_candidates(candidates: object, feature_names: Sequence[str]) -> list[int]:
     """Column indices from names or 0-based indices; validated, sorted, unique."""
-    p = len(feature_names)
     if candidates is None:
-        return list(range(p))
+        return list(range(len(feature_names)))
     if isinstance(candidates, (str, bytes)) or not hasattr(candidates, "__iter__"):
         raise TypeError("candidates must be a sequence of column names or 0-based indices")
-    out = []
-    for c in candidates:
-        if isinstance(c, str):
-            if c not in feature_names:
-                raise ValueError(f"candidates: unknown column {c!r}; columns are "
-                                 f"{list(feature_names)}")
-            out.append(feature_names.index(c))
-        elif isinstance(c, (int, np.integer)) and not isinstance(c, bool):
-            if not 0 <= int(c) < p:
-                raise ValueError(f"candidates: index {int(c)} is outside 0..{p - 1}")
-            out.append(int(c))
-        else:
-            raise TypeError(f"candidates: {c!r} is neither a column name nor an index")
+    out = column_indices(candidates, feature_names, "candidates")
     if not out:
         raise ValueError("candidates is empty; pass at least one column")
     return sorted(set(out))

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from .._names import column_indices
 from ..error_control.bounds import icp_true_discovery_bound
 from ..search.sets import SetList, SetPValues
 from .base import ResultBase, json_float, json_label
@@ -263,25 +264,12 @@ class ICPResult(ResultBase):
                                         untested=untested)
 
     def _column_indices(self, variables: Any) -> list[int] | None:
-        """0-based indices of feature names or indices (ValueError naming the bad one)."""
+        """0-based indices of one or several feature names or indices."""
         if variables is None:
             return None
         if isinstance(variables, (str, int, np.integer)):
             variables = [variables]
-        out = []
-        for v in variables:
-            if isinstance(v, str):
-                if v not in self.feature_names:
-                    raise ValueError(f"variables names {v!r}, which is not a feature; the "
-                                     f"features are {list(self.feature_names)[:30]}")
-                out.append(self.feature_names.index(v))
-            elif isinstance(v, (int, np.integer)) and not isinstance(v, bool) \
-                    and 0 <= int(v) < len(self.feature_names):
-                out.append(int(v))
-            else:
-                raise ValueError(f"variables must hold feature names or column indices "
-                                 f"0..{len(self.feature_names) - 1}, got {v!r}")
-        return out
+        return column_indices(variables, self.feature_names, "variables")
 
     def summary(self) -> str:
         """A readable table of the per-variable results."""
